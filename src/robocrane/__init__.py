@@ -1,0 +1,50 @@
+"""robocrane: teleoperation controller, simulator and analysis toolkit for
+cable-suspended Stewart-platform cranes (the NIST Robot Crane).
+
+Conventions (frames, units, signs) are in the README's "Conventions" section.
+"""
+
+from robocrane.crane import Crane, StewartJoystick
+from robocrane.errors import (
+    ConfigError,
+    ForwardKinematicsError,
+    KinematicsError,
+    ModelError,
+    RobocraneError,
+    SingularConfigurationError,
+)
+from robocrane.kinematics import ForwardKinematicsResult, SixLegMechanism
+from robocrane.model import load_crane, load_joystick, load_model
+from robocrane.poses import (
+    compose_increment,
+    integrate_twist,
+    pose_from_xyzrpy,
+    poses_from_xyzrpy,
+    xyzrpy_from_pose,
+)
+from robocrane.statics import FeasibilityReport
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "ConfigError",
+    "Crane",
+    "FeasibilityReport",
+    "ForwardKinematicsError",
+    "ForwardKinematicsResult",
+    "KinematicsError",
+    "ModelError",
+    "RobocraneError",
+    "SingularConfigurationError",
+    "SixLegMechanism",
+    "StewartJoystick",
+    "__version__",
+    "compose_increment",
+    "integrate_twist",
+    "load_crane",
+    "load_joystick",
+    "load_model",
+    "pose_from_xyzrpy",
+    "poses_from_xyzrpy",
+    "xyzrpy_from_pose",
+]
