@@ -1,0 +1,284 @@
+"""The ``robocrane`` command line.
+
+Every verb that computes something takes ``--json`` and prints one JSON
+object. User errors (a bad file, field or value) exit with status 2 and one
+line naming the file, the field and the problem — never a traceback.
+
+Sub-packages add verbs through :data:`EXTENSIONS`: each entry is a module
+path with a ``register(subparsers)`` function that adds its parsers and sets
+``func`` on them (a callable taking the parsed namespace, returning an exit
+status).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import math
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from robocrane.errors import RobocraneError
+
+EXIT_OK = 0
+EXIT_FAILURE = 1
+EXIT_USAGE = 2
+
+#: modules that add sub-commands (``register(subparsers)``); missing optional ones are skipped
+EXTENSIONS: tuple[str, ...] = (
+    "robocrane.studies.cli",
+    "robocrane.sim.cli",
+    "robocrane.devices.cli",
+    "robocrane.control.cli",
+)
+
+
+class UsageError(RobocraneError):
+    """Bad command-line input (reported on one line, exit status 2)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> Any:  # one line, status 2, as for other user errors
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+
+
+def _finite(values: Sequence[float], what: str) -> list[float]:
+    out = [float(v) for v in values]
+    if not all(math.isfinite(v) for v in out):
+        raise UsageError(f"{what}: every value must be finite")
+    return out
+
+
+def _emit(args: argparse.Namespace, data: dict[str, Any], text: str) -> None:
+    if args.json:
+        print(json.dumps(data, allow_nan=False, default=_json_default))
+    else:
+        print(text)
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def _fmt(v: Sequence[float], digits: int = 6) -> str:
+    return " ".join(f"{x:.{digits}f}" for x in v)
+
+
+# -- verbs ------------------------------------------------------------------
+def _cmd_check(args: argparse.Namespace) -> int:
+    from robocrane.crane import Crane
+    from robocrane.model import load_model, resolve_model_path
+
+    m = load_model(resolve_model_path(args.model))
+    lengths = m.cable_lengths(m.home)
+    cond = float(np.linalg.cond(m.structure_matrix(m.home)))
+    data: dict[str, Any] = {
+        "file": str(args.model),
+        "name": getattr(m, "name", ""),
+        "kind": "crane" if isinstance(m, Crane) else "joystick",
+        "home_xyzrpy": _xyzrpy(m.home),
+        "home_lengths_m": lengths.tolist(),
+        "home_condition": cond,
+    }
+    lines = [
+        f"{args.model}: {data['name']} ({data['kind']}) is valid",
+        f"  home pose xyzrpy   {_fmt(data['home_xyzrpy'], 4)}",
+        f"  home lengths [m]   {_fmt(lengths, 4)}",
+        f"  cond(W) at home    {cond:.3f}",
+    ]
+    if isinstance(m, Crane):
+        rep = m.feasibility(m.home, payload_mass=None)
+        full = m.feasibility(m.home, m.payload.max_mass_kg, m.payload.com_m)
+        data.update(
+            platform_mass_kg=m.platform.mass_kg,
+            payload_max_kg=m.payload.max_mass_kg,
+            t_min_n=m.cables.t_min_n,
+            t_max_n=m.cables.t_max_n,
+            home_tensions_n=rep.tensions.tolist(),
+            home_feasible=rep.feasible,
+            home_feasible_max_payload=full.feasible,
+            tools=sorted(m.tools),
+            obstacles=[o.name for o in m.obstacles],
+        )
+        lines += [
+            f"  platform mass      {m.platform.mass_kg:g} kg, rated payload "
+            f"{m.payload.max_mass_kg:g} kg",
+            f"  tension limits     [{m.cables.t_min_n:g}, {m.cables.t_max_n:g}] N",
+            f"  home tensions [N]  {_fmt(rep.tensions, 1)} "
+            f"({'feasible' if rep.feasible else 'INFEASIBLE'})",
+            f"  at rated payload   {'feasible' if full.feasible else 'INFEASIBLE: '}"
+            + ("" if full.feasible else "; ".join(full.problems())),
+            f"  tools              {', '.join(sorted(m.tools)) or '-'}",
+            f"  obstacles          {', '.join(o.name for o in m.obstacles) or '-'}",
+        ]
+    _emit(args, data, "\n".join(lines))
+    return EXIT_OK
+
+
+def _xyzrpy(pose: Any) -> list[float]:
+    from robocrane.poses import xyzrpy_from_pose
+
+    return [float(v) for v in xyzrpy_from_pose(pose)]
+
+
+def _pose_arg(values: Sequence[float]) -> Any:
+    from robocrane.poses import pose_from_xyzrpy
+
+    return pose_from_xyzrpy(*_finite(values, "--pose"))
+
+
+def _cmd_ik(args: argparse.Namespace) -> int:
+    from robocrane.model import load_model, resolve_model_path
+
+    m = load_model(resolve_model_path(args.model))
+    pose = _pose_arg(args.pose)
+    lengths = m.cable_lengths(pose)
+    data = {"pose_xyzrpy": list(args.pose), "lengths_m": lengths.tolist()}
+    text = "\n".join(f"cable {i + 1}: {L:.6f} m" for i, L in enumerate(lengths))
+    _emit(args, data, text)
+    return EXIT_OK
+
+
+def _cmd_fk(args: argparse.Namespace) -> int:
+    from robocrane.model import load_model, resolve_model_path
+
+    m = load_model(resolve_model_path(args.model))
+    lengths = np.array(_finite(args.lengths, "--lengths"))
+    guess = None if args.guess is None else _pose_arg(args.guess)
+    res = m.forward_kinematics(lengths, guess)  # ForwardKinematicsError -> one line, status 2
+    xyz = _xyzrpy(res.pose)
+    data = {"converged": True, "pose_xyzrpy": xyz, "pose": res.pose.tolist(),
+            "iterations": res.iterations, "residual_m": res.residual}
+    text = (
+        f"pose xyzrpy: {_fmt(xyz, 9)}\n"
+        f"iterations: {res.iterations}, residual: {res.residual:.3e} m"
+    )
+    _emit(args, data, text)
+    return EXIT_OK
+
+
+def _cmd_tensions(args: argparse.Namespace) -> int:
+    from robocrane.model import load_crane
+
+    crane = load_crane(args.model)
+    pose = _pose_arg(args.pose)
+    payload = None if args.payload is None else _finite([args.payload], "--payload")[0]
+    if payload is not None and payload < 0:
+        raise UsageError("--payload: must not be negative")
+    com = _finite(args.payload_com, "--payload-com")
+    wrench = None if args.wrench is None else _finite(args.wrench, "--wrench")
+    rep = crane.feasibility(pose, 0.0 if payload is None else payload, com, wrench)
+    data = rep.as_dict()
+    data["payload_kg"] = 0.0 if payload is None else payload
+    lines = [f"cable {i + 1}: {t:10.1f} N   margin {mg:9.1f} N   below plane {d:.3f} m"
+             for i, (t, mg, d) in enumerate(zip(rep.tensions, rep.margins,
+                                                rep.plane_distances, strict=True))]
+    lines.append(f"cond(W) = {rep.condition:.3f}")
+    lines.append("feasible" if rep.feasible else "INFEASIBLE: " + "; ".join(rep.problems()))
+    if args.json:
+        print(json.dumps(data, default=_json_default).replace("NaN", "null")
+              .replace("-Infinity", "null").replace("Infinity", "null"))
+    else:
+        print("\n".join(lines))
+    return EXIT_OK if rep.feasible or not args.strict else EXIT_FAILURE
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from robocrane.demo import run_demo
+
+    return run_demo(args.model, args.out, json_output=args.json)
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from robocrane.bench import run_benchmarks
+
+    return run_benchmarks(args.suite, quick=args.quick, json_output=args.json, model=args.model)
+
+
+# -- parser -----------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="robocrane", description=__doc__.split("\n")[0] if __doc__ else None)
+    p.add_argument("--version", action="version", version=_version())
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    def verb(name: str, func: Callable[[argparse.Namespace], int], help_: str) -> Any:
+        sp = sub.add_parser(name, help=help_, description=help_)
+        sp.set_defaults(func=func)
+        sp.add_argument("--json", action="store_true", help="print one JSON object")
+        return sp
+
+    sp = verb("check", _cmd_check, "validate a model file and summarise it")
+    sp.add_argument("model", help="model file (or shipped name, e.g. nist-large)")
+
+    sp = verb("ik", _cmd_ik, "inverse kinematics: cable lengths at a pose")
+    sp.add_argument("model")
+    sp.add_argument("--pose", nargs=6, type=float, required=True,
+                    metavar=("X", "Y", "Z", "RX", "RY", "RZ"), help="[m, rad]")
+
+    sp = verb("fk", _cmd_fk, "forward kinematics: pose from six cable lengths")
+    sp.add_argument("model")
+    sp.add_argument("--lengths", nargs=6, type=float, required=True,
+                    metavar=("L1", "L2", "L3", "L4", "L5", "L6"), help="[m]")
+    sp.add_argument("--guess", nargs=6, type=float, default=None,
+                    metavar=("X", "Y", "Z", "RX", "RY", "RZ"), help="warm start [m, rad]")
+
+    sp = verb("tensions", _cmd_tensions, "cable tensions and feasibility at a pose")
+    sp.add_argument("model")
+    sp.add_argument("--pose", nargs=6, type=float, required=True,
+                    metavar=("X", "Y", "Z", "RX", "RY", "RZ"), help="[m, rad]")
+    sp.add_argument("--payload", type=float, default=None, metavar="KG")
+    sp.add_argument("--payload-com", nargs=3, type=float, default=(0.0, 0.0, 0.0),
+                    metavar=("CX", "CY", "CZ"), help="payload centre of mass in {P} [m]")
+    sp.add_argument("--wrench", nargs=6, type=float, default=None,
+                    metavar=("FX", "FY", "FZ", "MX", "MY", "MZ"),
+                    help="extra wrench on the platform about its origin, base frame [N, N·m]")
+    sp.add_argument("--strict", action="store_true", help="exit 1 when the pose is infeasible")
+
+    sp = verb("demo", _cmd_demo, "run the demonstration job on a crane model")
+    sp.add_argument("--model", default="nist-large")
+    sp.add_argument("--out", default="out/demo", help="directory for the plot and data")
+
+    sp = verb("bench", _cmd_bench, "run the benchmark suite (medians, p99, ratios)")
+    sp.add_argument("suite", nargs="*", default=[], help="suites to run (default: all)")
+    sp.add_argument("--quick", action="store_true", help="fewer repetitions (smoke run)")
+    sp.add_argument("--model", default="nist-large")
+
+    for mod in EXTENSIONS:
+        try:
+            ext = importlib.import_module(mod)
+        except ModuleNotFoundError as exc:
+            if exc.name is not None and mod.startswith(exc.name):
+                continue  # optional part not present
+            raise
+        ext.register(sub)
+    return p
+
+
+def _version() -> str:
+    from robocrane import __version__
+
+    return f"robocrane {__version__}"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except RobocraneError as exc:
+        print(f"robocrane {args.command}: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
