@@ -93,7 +93,8 @@ def test_stiffness_matches_finite_differences(crane: Crane) -> None:
         for j in range(6):
             e = np.zeros(6)
             e[j] = eps
-            k_fd[:, j] = -(net(integrate_twist(pose, e)) - net(integrate_twist(pose, -e))) / (2 * eps)
+            diff = net(integrate_twist(pose, e)) - net(integrate_twist(pose, -e))
+            k_fd[:, j] = -diff / (2 * eps)
         k = crane.stiffness(pose, m, com)
         np.testing.assert_allclose(k, k_fd, atol=1e-5 * np.abs(k).max())
 

@@ -68,7 +68,7 @@ def _json_default(o: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-def _fmt(v: Sequence[float], digits: int = 6) -> str:
+def _fmt(v: Sequence[float] | np.ndarray, digits: int = 6) -> str:
     return " ".join(f"{x:.{digits}f}" for x in v)
 
 

@@ -169,7 +169,8 @@ class Crane(SixLegMechanism):
             return self.tools[name]
         except KeyError:
             known = ", ".join(sorted(self.tools)) or "none"
-            raise RobocraneError(f"model {self.name!r} has no tool {name!r} (tools: {known})") from None
+            msg = f"model {self.name!r} has no tool {name!r} (tools: {known})"
+            raise RobocraneError(msg) from None
 
     def gravity_wrench(
         self,

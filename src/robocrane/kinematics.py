@@ -9,6 +9,7 @@ structure matrix ``W = [u_i ; r_i × u_i]`` (one column per cable), cable speeds
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -94,7 +95,7 @@ class SixLegMechanism:
             _kernels.lengths_batch(t[None], self.base_points, self.platform_points, out)
             return out[0]
         if t.ndim != 3 or t.shape[1:] != (4, 4):
-            raise RobocraneError(f"pose must be (4, 4) or (N, 4, 4), got {t.shape}")
+            raise RobocraneError(f"pose must have shape (4, 4) or (N, 4, 4), got {t.shape}")
         out = np.empty((t.shape[0], 6))
         _kernels.lengths_batch(t, self.base_points, self.platform_points, out)
         return out
@@ -128,7 +129,7 @@ class SixLegMechanism:
             _kernels.structure_into(t, self.base_points, self.platform_points, w, np.empty(6))
             return w
         if t.ndim != 3 or t.shape[1:] != (4, 4):
-            raise RobocraneError(f"pose must be (4, 4) or (N, 4, 4), got {t.shape}")
+            raise RobocraneError(f"pose must have shape (4, 4) or (N, 4, 4), got {t.shape}")
         out = np.empty((t.shape[0], 6, 6))
         _kernels.structure_batch(t, self.base_points, self.platform_points, out)
         return out
@@ -166,7 +167,7 @@ class SixLegMechanism:
         target = np.ascontiguousarray(lengths, dtype=np.float64)
         if target.shape != (6,):
             raise RobocraneError(f"lengths must have shape (6,), got {target.shape}")
-        if not np.all(np.isfinite(target)) or np.any(target <= 0.0):
+        if not (math.isfinite(float(target.sum())) and float(target.min()) > 0.0):
             raise ForwardKinematicsError(np.inf, 0, "lengths must be finite and positive")
         start = self.home if guess is None else np.ascontiguousarray(guess, dtype=np.float64)
         if start.shape != (4, 4):

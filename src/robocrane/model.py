@@ -122,19 +122,20 @@ def _geometry(root: Table) -> tuple[FloatArray, FloatArray, FloatArray]:
         b = g.number("upper_half_side_m", positive=True)
         a = g.number("platform_half_side_m", positive=True)
         if g.has("exit_offset_m") and isinstance(g.data["exit_offset_m"], list):
-            off = tuple(g.array("exit_offset_m", (3,), nonnegative=True).tolist())
+            o3 = g.array("exit_offset_m", (3,), nonnegative=True)
+            off = (float(o3[0]), float(o3[1]), float(o3[2]))
         else:
             o = g.number("exit_offset_m", 0.0, nonnegative=True)
             off = (o, o, o)
         if max(off) >= b * math.sqrt(3.0):
             raise g.fail("exit_offset_m", "offset must be shorter than the upper triangle's side")
-        base, plat = seed_geometry(b, a, off)  # type: ignore[arg-type]
+        base, plat = seed_geometry(b, a, off)
         needs_h = g.has("home_drop_m") or not g.has("home_pose_xyzrpy")
         h = g.number("home_drop_m", positive=True) if needs_h else None
     if g.has("home_pose_xyzrpy"):
         home = pose_from_xyzrpy(*g.array("home_pose_xyzrpy", (6,)).tolist())
         if h is not None:
-            raise g.fail("home_pose_xyzrpy", "give either home_drop_m or home_pose_xyzrpy, not both")
+            raise g.fail("home_pose_xyzrpy", "give home_drop_m or home_pose_xyzrpy, not both")
     elif h is not None:
         home = pose_from_xyzrpy(0.0, 0.0, h)
     else:
@@ -159,7 +160,7 @@ def _geometry(root: Table) -> tuple[FloatArray, FloatArray, FloatArray]:
 
 
 def _obstacles(root: Table) -> tuple[Obstacle, ...]:
-    out = []
+    out: list[Obstacle] = []
     names: set[str] = set()
     for t in root.tables("obstacles"):
         shape = t.string("shape", choices=("box", "cylinder"))

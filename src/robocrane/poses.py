@@ -129,7 +129,7 @@ def as_pose(value: ArrayLike, what: str = "pose") -> FloatArray:
         return pose_from_xyzrpy(*a.tolist())
     if a.shape != (4, 4):
         raise RobocraneError(f"{what} must be a 4x4 matrix or 6 numbers xyzrpy, got {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not math.isfinite(float(a.sum())):  # NaN and ±inf propagate through the sum
         raise RobocraneError(f"{what} contains NaN or infinity")
     return a
 
@@ -147,7 +147,9 @@ def exp_so3(omega: ArrayLike) -> FloatArray:
     k = skew(w)
     if theta < 1e-8:
         return np.eye(3) + k + 0.5 * (k @ k)
-    return np.eye(3) + (math.sin(theta) / theta) * k + ((1.0 - math.cos(theta)) / theta**2) * (k @ k)
+    a = math.sin(theta) / theta
+    b = (1.0 - math.cos(theta)) / theta**2
+    return np.eye(3) + a * k + b * (k @ k)
 
 
 def log_so3(rotation: ArrayLike) -> FloatArray:

@@ -20,6 +20,7 @@ displacement ``δξ = (δp, δθ)``. It has three parts:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -38,19 +39,23 @@ FloatArray = NDArray[np.float64]
 
 def _loads(
     crane: Crane, payload_mass: float | None, payload_com: ArrayLike | None
-) -> list[tuple[float, FloatArray]]:
+) -> tuple[tuple[float, FloatArray], tuple[float, FloatArray]]:
     """(mass, centre of mass in {P}) of platform and payload."""
     if payload_mass is None:
         m_l = crane.payload.mass_kg
         c_l = crane.payload.com_m if payload_com is None else np.asarray(payload_com, float)
     else:
         m_l = float(payload_mass)
-        c_l = np.zeros(3) if payload_com is None else np.asarray(payload_com, dtype=np.float64)
-    if not np.isfinite(m_l) or m_l < 0.0:
+        c_l = _ZERO3 if payload_com is None else np.asarray(payload_com, dtype=np.float64)
+    if not (math.isfinite(m_l) and m_l >= 0.0):
         raise RobocraneError(f"payload mass must be finite and not negative, got {m_l}")
-    if c_l.shape != (3,) or not np.all(np.isfinite(c_l)):
+    if c_l.shape != (3,) or not math.isfinite(float(c_l.sum())):
         raise RobocraneError(f"payload centre of mass must be 3 finite numbers, got {c_l}")
-    return [(crane.platform.mass_kg, crane.platform.com_m), (m_l, c_l)]
+    return (crane.platform.mass_kg, crane.platform.com_m), (m_l, c_l)
+
+
+_ZERO3 = np.zeros(3)
+_ZERO3.setflags(write=False)
 
 
 def gravity_wrench(
@@ -61,13 +66,19 @@ def gravity_wrench(
 ) -> FloatArray:
     """Gravity wrench ``(f, m)`` on platform + payload about the platform origin, in {B}."""
     t = as_pose(pose)
-    g = crane.gravity
-    w = np.zeros(6)
+    rot = t[:3, :3]
+    gx, gy, gz = crane.gravity.tolist()
+    w = [0.0] * 6
     for mass, com in _loads(crane, payload_mass, payload_com):
-        f = mass * g
-        w[:3] += f
-        w[3:] += np.cross(t[:3, :3] @ com, f)
-    return w
+        cx, cy, cz = (rot @ com).tolist()  # R·c
+        fx, fy, fz = mass * gx, mass * gy, mass * gz
+        w[0] += fx
+        w[1] += fy
+        w[2] += fz
+        w[3] += cy * fz - cz * fy
+        w[4] += cz * fx - cx * fz
+        w[5] += cx * fy - cy * fx
+    return np.array(w)
 
 
 def external_wrench(
