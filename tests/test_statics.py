@@ -138,3 +138,25 @@ def test_against_mujoco_tendons(crane: Crane) -> None:
         jt = np.asarray(data.ten_J).reshape(6, model.nv)
         t_mj = np.linalg.solve(jt.T, -data.qfrc_bias)
         np.testing.assert_allclose(t_mj, crane.tensions(pose, m, com), rtol=1e-7)
+
+
+def test_tension_jacobian_matches_finite_differences(crane: Crane) -> None:
+    """∂t/∂ξ against central differences of the unique statics tensions (rigid cables).
+
+    ε = 1e-6 m/rad on tensions of ~1e3 N: rounding ~1e-16·1e3/1e-6 ≈ 1e-7 N per unit;
+    compare to 1e-6 of the largest entry."""
+    from robocrane.statics import tension_jacobian
+
+    rng = np.random.default_rng(23)
+    eps = 1e-6
+    for pose in random_poses(crane, rng, 10):
+        m, com = 0.4 * crane.payload.max_mass_kg, rng.uniform(-0.1, 0.1, 3)
+        t, jac = tension_jacobian(crane, pose, m, com)
+        np.testing.assert_allclose(t, crane.tensions(pose, m, com), rtol=1e-12)
+        fd = np.empty((6, 6))
+        for j in range(6):
+            e = np.zeros(6)
+            e[j] = eps
+            fd[:, j] = (crane.tensions(integrate_twist(pose, e), m, com)
+                        - crane.tensions(integrate_twist(pose, -e), m, com)) / (2 * eps)
+        np.testing.assert_allclose(jac, fd, atol=1e-6 * np.abs(jac).max())

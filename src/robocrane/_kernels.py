@@ -294,3 +294,77 @@ def fk_newton(a, b, target, guess, tol, max_iter, pose, info, ws):  # pragma: no
     info[0] = status
     info[1] = it
     info[2] = worst
+
+
+@njit(cache=True)
+def geometric_stiffness_into(pose, a, b, t, out):  # pragma: no cover - compiled
+    """Geometric stiffness of the cables at fixed tensions ``t`` into ``out (6,6)``.
+
+    ``K_geo = −∂(W·t)/∂ξ`` at fixed t (see :mod:`robocrane.statics`):
+    ``Σ t_i [[P/L, −P[r]/L], [[r]P/L, −[r]P[r]/L − [u][r]]]`` with ``P = I − u uᵀ``.
+    """
+    for i in range(6):
+        for j in range(6):
+            out[i, j] = 0.0
+    p = np.empty((3, 3))
+    rx = np.empty((3, 3))
+    ux = np.empty((3, 3))
+    pr = np.empty((3, 3))
+    for c in range(6):
+        bx = b[c, 0]
+        by = b[c, 1]
+        bz = b[c, 2]
+        r0 = pose[0, 0] * bx + pose[0, 1] * by + pose[0, 2] * bz
+        r1 = pose[1, 0] * bx + pose[1, 1] * by + pose[1, 2] * bz
+        r2 = pose[2, 0] * bx + pose[2, 1] * by + pose[2, 2] * bz
+        l0 = a[c, 0] - (pose[0, 3] + r0)
+        l1 = a[c, 1] - (pose[1, 3] + r1)
+        l2 = a[c, 2] - (pose[2, 3] + r2)
+        ln = math.sqrt(l0 * l0 + l1 * l1 + l2 * l2)
+        u0 = l0 / ln
+        u1 = l1 / ln
+        u2 = l2 / ln
+        s = t[c] / ln
+        u = (u0, u1, u2)
+        r = (r0, r1, r2)
+        for i in range(3):
+            for j in range(3):
+                p[i, j] = (1.0 if i == j else 0.0) - u[i] * u[j]
+        rx[0, 0] = 0.0
+        rx[0, 1] = -r2
+        rx[0, 2] = r1
+        rx[1, 0] = r2
+        rx[1, 1] = 0.0
+        rx[1, 2] = -r0
+        rx[2, 0] = -r1
+        rx[2, 1] = r0
+        rx[2, 2] = 0.0
+        ux[0, 0] = 0.0
+        ux[0, 1] = -u2
+        ux[0, 2] = u1
+        ux[1, 0] = u2
+        ux[1, 1] = 0.0
+        ux[1, 2] = -u0
+        ux[2, 0] = -u1
+        ux[2, 1] = u0
+        ux[2, 2] = 0.0
+        # pr = P [r]
+        for i in range(3):
+            for j in range(3):
+                acc = 0.0
+                for k in range(3):
+                    acc += p[i, k] * rx[k, j]
+                pr[i, j] = acc
+        for i in range(3):
+            for j in range(3):
+                out[i, j] += s * p[i, j]
+                out[i, 3 + j] -= s * pr[i, j]
+                rp = 0.0  # ([r] P)_ij
+                rpr = 0.0  # ([r] P [r])_ij
+                urx = 0.0  # ([u][r])_ij
+                for k in range(3):
+                    rp += rx[i, k] * p[k, j]
+                    rpr += rx[i, k] * pr[k, j]
+                    urx += ux[i, k] * rx[k, j]
+                out[3 + i, j] += s * rp
+                out[3 + i, 3 + j] -= s * rpr + t[c] * urx

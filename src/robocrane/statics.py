@@ -238,6 +238,57 @@ def feasibility(
     )
 
 
+def load_stiffness(
+    crane: Crane,
+    pose: ArrayLike,
+    payload_mass: float | None = 0.0,
+    payload_com: ArrayLike | None = (0.0, 0.0, 0.0),
+) -> FloatArray:
+    """``K_load = −∂w_gravity/∂ξ``: gravity's moment arm turning with the platform (6×6)."""
+    rot = as_pose(pose)[:3, :3]
+    k = np.zeros((6, 6))
+    for mass, com in _loads(crane, payload_mass, payload_com):
+        k[3:, 3:] -= skew(mass * crane.gravity) @ skew(rot @ com)
+    return k
+
+
+def geometric_stiffness(crane: Crane, pose: ArrayLike, tensions: ArrayLike) -> FloatArray:
+    """``K_geo = −∂(W·t)/∂ξ`` at fixed tensions: the cables' directions turning (6×6)."""
+    out = np.empty((6, 6))
+    _kernels.geometric_stiffness_into(
+        np.ascontiguousarray(as_pose(pose)), crane.base_points, crane.platform_points,
+        np.ascontiguousarray(tensions, dtype=np.float64), out,
+    )
+    return out
+
+
+def tension_jacobian(
+    crane: Crane,
+    pose: ArrayLike,
+    payload_mass: float | None = 0.0,
+    payload_com: ArrayLike | None = (0.0, 0.0, 0.0),
+    wrench: ArrayLike | None = None,
+) -> tuple[FloatArray, FloatArray]:
+    """Static tensions and their derivative along a twist displacement.
+
+    Differentiating ``W·t + w = 0``: ``W·δt = (K_geo + K_load)·δξ``, so
+    ``∂t/∂ξ = W⁻¹·(K_geo + K_load)`` (rigid cables: the unique statics
+    tensions follow the pose). The controller uses it to linearise the tension
+    limits at the next pose.
+
+    Returns:
+        ``(t (6,), J_t (6, 6))`` with ``t(T ⊕ δξ) ≈ t + J_t·δξ``.
+    """
+    t_pose = as_pose(pose)
+    w_matrix = crane.structure_matrix(t_pose)
+    w_ext = external_wrench(crane, t_pose, payload_mass, payload_com, wrench)
+    tens = solve_tensions(w_matrix, w_ext)
+    k = geometric_stiffness(crane, t_pose, tens) + load_stiffness(
+        crane, t_pose, payload_mass, payload_com
+    )
+    return tens, np.linalg.solve(w_matrix, k)
+
+
 def stiffness_matrix(
     crane: Crane,
     pose: ArrayLike,
@@ -251,26 +302,13 @@ def stiffness_matrix(
     platform origin, with the cables' unstretched lengths held fixed.
     """
     t = as_pose(pose)
-    rot = t[:3, :3]
     w_matrix = crane.structure_matrix(t)
     w_ext = external_wrench(crane, t, payload_mass, payload_com, wrench)
     tens = solve_tensions(w_matrix, w_ext)
-    vec = crane.cable_vectors(t)
-    lengths = np.linalg.norm(vec, axis=1)
+    lengths = crane.cable_lengths(t)
     ea = crane.cables.ea_n
-    k_axial = ea * (ea + tens) / (ea * lengths)  # EA / λ with λ = L·EA/(EA + t)
-    k = (w_matrix * k_axial) @ w_matrix.T
-    r_all = crane.platform_points @ rot.T
-    eye = np.eye(3)
-    for i in range(6):
-        u = vec[i] / lengths[i]
-        p = eye - np.outer(u, u)
-        rx = skew(r_all[i])
-        s = tens[i] / lengths[i]
-        k[:3, :3] += s * p
-        k[:3, 3:] -= s * (p @ rx)
-        k[3:, :3] += s * (rx @ p)
-        k[3:, 3:] -= s * (rx @ p @ rx) + tens[i] * (skew(u) @ rx)
-    for mass, com in _loads(crane, payload_mass, payload_com):
-        k[3:, 3:] -= skew(mass * crane.gravity) @ skew(rot @ com)
-    return k
+    k_axial = (ea + tens) / lengths  # EA / λ with λ = L·EA/(EA + t)
+    k_elastic = (w_matrix * k_axial) @ w_matrix.T
+    return k_elastic + geometric_stiffness(crane, t, tens) + load_stiffness(
+        crane, t, payload_mass, payload_com
+    )
