@@ -1,0 +1,157 @@
+"""Compiled per-cycle kernels of the controller (no allocation outside the workspaces).
+
+* :func:`tension_state` — at a pose: W, the static tensions t and their
+  twist Jacobian ``J_t = W⁻¹·(K_geo + K_load)`` (see :mod:`robocrane.statics`);
+* :func:`check_step` — the exact check after the QP: integrate the step, compute
+  the exact tensions and plane distances at the new pose, and halve the step
+  until they are within limits (an infeasible pose is never commanded).
+
+Loads are given as ``masses (2,)`` and ``coms (2, 3)`` (platform, payload) in {P}.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from robocrane._kernels import _apply_step, geometric_stiffness_into, solve6, structure_into
+
+STATE_OK = 0
+STATE_SINGULAR = 1
+
+
+@njit(cache=True)
+def gravity_into(pose, gravity, masses, coms, w):  # pragma: no cover - compiled
+    """Gravity wrench of the loads about the platform origin in {B} into ``w (6,)``."""
+    for i in range(6):
+        w[i] = 0.0
+    for k in range(masses.shape[0]):
+        m = masses[k]
+        cx = pose[0, 0] * coms[k, 0] + pose[0, 1] * coms[k, 1] + pose[0, 2] * coms[k, 2]
+        cy = pose[1, 0] * coms[k, 0] + pose[1, 1] * coms[k, 1] + pose[1, 2] * coms[k, 2]
+        cz = pose[2, 0] * coms[k, 0] + pose[2, 1] * coms[k, 1] + pose[2, 2] * coms[k, 2]
+        fx = m * gravity[0]
+        fy = m * gravity[1]
+        fz = m * gravity[2]
+        w[0] += fx
+        w[1] += fy
+        w[2] += fz
+        w[3] += cy * fz - cz * fy
+        w[4] += cz * fx - cx * fz
+        w[5] += cx * fy - cy * fx
+
+
+@njit(cache=True)
+def tension_state(pose, a, b, gravity, masses, coms, extra, w_mat, lengths, tens, jac,
+                  ws):  # pragma: no cover - compiled
+    """Fill W, lengths, static tensions and ``J_t``; ``extra (6,)`` is an added wrench.
+
+    ``ws`` is a float64 workspace of at least 150 entries. Returns ``STATE_OK``
+    or ``STATE_SINGULAR``.
+    """
+    wext = ws[0:6]
+    rhs = ws[6:12]
+    col = ws[12:18]
+    work = ws[18:60].reshape((6, 7))
+    kmat = ws[60:96].reshape((6, 6))
+    structure_into(pose, a, b, w_mat, lengths)
+    gravity_into(pose, gravity, masses, coms, wext)
+    for i in range(6):
+        rhs[i] = -(wext[i] + extra[i])
+    if not solve6(w_mat, rhs, tens, work):
+        return STATE_SINGULAR
+    geometric_stiffness_into(pose, a, b, tens, kmat)
+    # K_load = −[f][R c] per load, in the rotational block
+    for k in range(masses.shape[0]):
+        m = masses[k]
+        fx = m * gravity[0]
+        fy = m * gravity[1]
+        fz = m * gravity[2]
+        cx = pose[0, 0] * coms[k, 0] + pose[0, 1] * coms[k, 1] + pose[0, 2] * coms[k, 2]
+        cy = pose[1, 0] * coms[k, 0] + pose[1, 1] * coms[k, 1] + pose[1, 2] * coms[k, 2]
+        cz = pose[2, 0] * coms[k, 0] + pose[2, 1] * coms[k, 1] + pose[2, 2] * coms[k, 2]
+        # [f][c] = c fᵀ − (f·c) I
+        fc = fx * cx + fy * cy + fz * cz
+        f = (fx, fy, fz)
+        c = (cx, cy, cz)
+        for i in range(3):
+            for j in range(3):
+                v = c[i] * f[j]
+                if i == j:
+                    v -= fc
+                kmat[3 + i, 3 + j] -= v
+    for j in range(6):
+        for i in range(6):
+            rhs[i] = kmat[i, j]
+        if not solve6(w_mat, rhs, col, work):
+            return STATE_SINGULAR
+        for i in range(6):
+            jac[i, j] = col[i]
+    return STATE_OK
+
+
+@njit(cache=True)
+def check_step(pose, xi, dt, a, b, gravity, masses, coms, extra, t_min, t_max, plane_n,
+               plane_d, d_min, max_halvings, out_pose, out_t, ws):  # pragma: no cover
+    """Exact feasibility of ``pose ⊕ ξ·dt``; halve the step until feasible.
+
+    The step is accepted when every exact tension at the new pose lies in
+    ``[t_min, t_max]`` and every attachment point is at least
+    ``min(d_min, its current distance)`` below the upper plane (so a platform
+    already closer than ``d_min`` may move away but not closer).
+
+    Returns:
+        The fraction of the step taken (1, 1/2, … or 0 when even the smallest
+        step fails; then ``out_pose`` is ``pose`` itself).
+    """
+    w_mat = ws[0:36].reshape((6, 6))
+    lengths = ws[36:42]
+    wext = ws[42:48]
+    rhs = ws[48:54]
+    work = ws[54:96].reshape((6, 7))
+    dist_now = ws[96:102]
+    for i in range(6):
+        bx = b[i, 0]
+        by = b[i, 1]
+        bz = b[i, 2]
+        px = pose[0, 3] + pose[0, 0] * bx + pose[0, 1] * by + pose[0, 2] * bz
+        py = pose[1, 3] + pose[1, 0] * bx + pose[1, 1] * by + pose[1, 2] * bz
+        pz = pose[2, 3] + pose[2, 0] * bx + pose[2, 1] * by + pose[2, 2] * bz
+        dist_now[i] = plane_n[0] * px + plane_n[1] * py + plane_n[2] * pz - plane_d
+    scale = 1.0
+    for _ in range(max_halvings + 1):
+        _apply_step(pose, xi, scale * dt, out_pose)
+        ok = True
+        for i in range(6):
+            bx = b[i, 0]
+            by = b[i, 1]
+            bz = b[i, 2]
+            px = out_pose[0, 3] + out_pose[0, 0] * bx + out_pose[0, 1] * by + out_pose[0, 2] * bz
+            py = out_pose[1, 3] + out_pose[1, 0] * bx + out_pose[1, 1] * by + out_pose[1, 2] * bz
+            pz = out_pose[2, 3] + out_pose[2, 0] * bx + out_pose[2, 1] * by + out_pose[2, 2] * bz
+            d = plane_n[0] * px + plane_n[1] * py + plane_n[2] * pz - plane_d
+            if d < min(d_min, dist_now[i]) - 1e-12:
+                ok = False
+                break
+        if ok:
+            structure_into(out_pose, a, b, w_mat, lengths)
+            gravity_into(out_pose, gravity, masses, coms, wext)
+            for i in range(6):
+                rhs[i] = -(wext[i] + extra[i])
+            if solve6(w_mat, rhs, out_t, work):
+                for i in range(6):
+                    t = out_t[i]
+                    if not (t >= t_min and t <= t_max) or not math.isfinite(t):
+                        ok = False
+                        break
+            else:
+                ok = False
+        if ok:
+            return scale
+        scale *= 0.5
+    for i in range(4):
+        for j in range(4):
+            out_pose[i, j] = pose[i, j]
+    return 0.0

@@ -1,0 +1,80 @@
+"""Jerk-limited, phase-synchronised winch set-points (ruckig).
+
+Each cycle the controller hands the six target cable lengths of the verified
+commanded pose (and the QP's cable speeds as target velocities); ruckig
+computes, from its own current state, a jerk-limited trajectory towards them
+with phase synchronisation — so the six winches keep their ratios and the
+platform its direction — and this module returns the first cycle of it as
+the set-points for the drives. Limits come from the model (cable speed,
+acceleration, jerk). ruckig's free version enforces no position limits and in
+velocity mode ignores the velocity limit: those are the QP's job.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+from ruckig import InputParameter, OutputParameter, Result, Ruckig, Synchronization
+
+from robocrane.crane import Crane
+
+FloatArray = NDArray[np.float64]
+
+PROFILE_OK = 0
+PROFILE_FINISHED = 1
+PROFILE_ERROR = 2
+
+
+class WinchProfiles:
+    """Six-DOF ruckig generator for the cable lengths, preallocated once.
+
+    Args:
+        crane: supplies the cable speed, acceleration and jerk limits.
+        dt: control period [s].
+    """
+
+    def __init__(self, crane: Crane, dt: float) -> None:
+        lim = crane.limits
+        assert lim is not None  # validated by the controller's constructor
+        self.dt = float(dt)
+        self._otg = Ruckig(6, self.dt)
+        self._inp = InputParameter(6)
+        self._out = OutputParameter(6)
+        self._inp.max_velocity = [lim.cable_speed_m_s] * 6
+        self._inp.max_acceleration = [lim.cable_accel_m_s2] * 6
+        self._inp.max_jerk = [lim.cable_jerk_m_s3] * 6
+        self._inp.synchronization = Synchronization.Phase
+        self.position = np.zeros(6)
+        self.velocity = np.zeros(6)
+        self.acceleration = np.zeros(6)
+        self.calculation_us = 0.0
+
+    def reset(self, lengths: FloatArray) -> None:
+        """Start at rest at ``lengths`` [m] (e.g. the measured lengths when servo turns on)."""
+        self.position[:] = lengths
+        self.velocity[:] = 0.0
+        self.acceleration[:] = 0.0
+        self._inp.current_position = self.position.tolist()
+        self._inp.current_velocity = [0.0] * 6
+        self._inp.current_acceleration = [0.0] * 6
+
+    def update(self, target_position: FloatArray, target_velocity: FloatArray) -> int:
+        """Advance one cycle towards the target state; set-points land in :attr:`position`.
+
+        Returns:
+            ``PROFILE_OK``, ``PROFILE_FINISHED`` (target reached) or
+            ``PROFILE_ERROR`` (ruckig rejected the input; the set-points hold).
+        """
+        inp = self._inp
+        inp.target_position = target_position.tolist()
+        inp.target_velocity = target_velocity.tolist()
+        res = self._otg.update(inp, self._out)
+        if res not in (Result.Working, Result.Finished):
+            return PROFILE_ERROR
+        out = self._out
+        self.position[:] = out.new_position
+        self.velocity[:] = out.new_velocity
+        self.acceleration[:] = out.new_acceleration
+        self.calculation_us = float(out.calculation_duration)
+        out.pass_to_input(inp)
+        return PROFILE_FINISHED if res == Result.Finished else PROFILE_OK

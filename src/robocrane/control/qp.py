@@ -1,0 +1,186 @@
+"""The controller's one QP per cycle, in the platform twist (plus slacks).
+
+Decision variable ``x = (ξ, s)``: the twist ``ξ = (v, ω)`` (base frame) held
+over the next cycle ``dt``, and six slacks ``s ≥ 0`` that let the soft
+cable-acceleration limits give when nothing else can.
+
+Objective::
+
+    ½‖ξ − ξ_des‖²_Wt + ½ μ‖ξ − ξ_prev‖² + ½ ρ‖s‖² (+ ε‖ξ‖² regularisation)
+
+where ``ξ_des`` already carries the operator's command in the chosen frame
+and, in force mode, the admittance law along platform Z.
+
+Constraints, linearised at the commanded pose T (rows of ``C``):
+
+* tensions ``t + dt·J_t·ξ ∈ [t_min + margin, t_max − margin]`` written as a
+  velocity damper: ``dt·J_t·ξ ≥ min(γ·(lo − t), 0)`` and ``≤ max(γ·(hi − t), 0)``,
+  so the platform slows as it nears a limit, stops at the margin, and can
+  always move away (zero motion is always feasible);
+* cable speeds ``|−Wᵀξ| ≤ v_max``;
+* cable accelerations ``|−Wᵀξ − L̇_prev| ≤ a_max·dt`` (soft, with the slacks);
+* the distance of every attachment point below the upper plane (the seed's
+  tension blow-up check): ``dt·[n; r_i × n]·ξ ≥ min(γ·(d_min − d_i), 0)``;
+* obstacle clearances ``dt·∇d_k·ξ ≥ min(γ·(d_safe − d_k), 0)`` for up to
+  :data:`MAX_CLEARANCE_ROWS` close pairs (unused rows are free);
+* bounds: platform speed limits on v and ω; ``s ≥ 0``.
+
+The arrays are allocated once; :func:`fill_qp` (compiled) rewrites them in
+place each cycle.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from robocrane.control.solvers import INF, QPSolver
+
+FloatArray = NDArray[np.float64]
+
+N_VARS = 12
+MAX_CLEARANCE_ROWS = 12
+ROW_TENSION = 0
+ROW_SPEED = 6
+ROW_ACCEL_LO = 12
+ROW_ACCEL_HI = 18
+ROW_PLANE = 24
+ROW_CLEARANCE = 30
+N_ROWS = ROW_CLEARANCE + MAX_CLEARANCE_ROWS
+
+#: names of the constraint groups, for the status's active-constraint report
+GROUPS = ("tension", "cable-speed", "cable-accel", "cable-accel", "upper-plane", "clearance")
+
+
+@dataclass(frozen=True)
+class QPWeights:
+    """Objective weights and limit gains.
+
+    Attributes:
+        tracking: per-axis weights on ``ξ − ξ_des`` (v in (m/s)⁻², ω in (rad/s)⁻²).
+        smoothness: μ on ``‖ξ − ξ_prev‖²``.
+        slack: ρ on the acceleration slacks.
+        regularisation: ε on ``‖ξ‖²`` (keeps H positive definite when a weight is 0).
+        damper_gain: γ ∈ (0, 1], the fraction of the distance to a limit that one
+            cycle may close.
+    """
+
+    tracking: tuple[float, float, float, float, float, float] = (1.0, 1.0, 1.0, 4.0, 4.0, 4.0)
+    smoothness: float = 0.05
+    slack: float = 1e4
+    regularisation: float = 1e-6
+    damper_gain: float = 0.1
+
+
+@njit(cache=True)
+def fill_qp(h, g, c, l, u, lb, ub,  # outputs  # pragma: no cover - compiled
+            w_mat, tensions, j_t, attach_r, plane_n, plane_d, xi_des, xi_prev, lspeed_prev,
+            clear_grad, clear_d, n_clear, weights, mu, rho, eps, gamma, dt, t_lo, t_hi,
+            v_cable, a_cable, d_min, d_safe, v_plat, w_plat):
+    """Write the QP of the module docstring into preallocated arrays (no allocation)."""
+    for i in range(N_VARS):
+        g[i] = 0.0
+        for j in range(N_VARS):
+            h[i, j] = 0.0
+    for i in range(6):
+        h[i, i] = weights[i] + mu + eps
+        g[i] = -weights[i] * xi_des[i] - mu * xi_prev[i]
+        h[6 + i, 6 + i] = rho
+    for r in range(N_ROWS):
+        for j in range(N_VARS):
+            c[r, j] = 0.0
+    for i in range(6):
+        # tensions (velocity damper around the current tensions)
+        for j in range(6):
+            c[ROW_TENSION + i, j] = dt * j_t[i, j]
+        lo = gamma * (t_lo - tensions[i])
+        hi = gamma * (t_hi - tensions[i])
+        l[ROW_TENSION + i] = lo if lo < 0.0 else 0.0
+        u[ROW_TENSION + i] = hi if hi > 0.0 else 0.0
+        # cable speeds L̇ = −Wᵀ ξ
+        for j in range(6):
+            c[ROW_SPEED + i, j] = -w_mat[j, i]
+            c[ROW_ACCEL_LO + i, j] = -w_mat[j, i]
+            c[ROW_ACCEL_HI + i, j] = -w_mat[j, i]
+        l[ROW_SPEED + i] = -v_cable
+        u[ROW_SPEED + i] = v_cable
+        c[ROW_ACCEL_LO + i, 6 + i] = 1.0
+        l[ROW_ACCEL_LO + i] = lspeed_prev[i] - a_cable * dt
+        u[ROW_ACCEL_LO + i] = INF
+        c[ROW_ACCEL_HI + i, 6 + i] = -1.0
+        l[ROW_ACCEL_HI + i] = -INF
+        u[ROW_ACCEL_HI + i] = lspeed_prev[i] + a_cable * dt
+        # attachment point i below the upper plane: ḋ = n·(v + ω × r) = n·v + (r × n)·ω
+        rx = attach_r[i, 0]
+        ry = attach_r[i, 1]
+        rz = attach_r[i, 2]
+        nx = plane_n[0]
+        ny = plane_n[1]
+        nz = plane_n[2]
+        c[ROW_PLANE + i, 0] = dt * nx
+        c[ROW_PLANE + i, 1] = dt * ny
+        c[ROW_PLANE + i, 2] = dt * nz
+        c[ROW_PLANE + i, 3] = dt * (ry * nz - rz * ny)
+        c[ROW_PLANE + i, 4] = dt * (rz * nx - rx * nz)
+        c[ROW_PLANE + i, 5] = dt * (rx * ny - ry * nx)
+        lo = gamma * (d_min - plane_d[i])
+        l[ROW_PLANE + i] = lo if lo < 0.0 else 0.0
+        u[ROW_PLANE + i] = INF
+    for k in range(MAX_CLEARANCE_ROWS):
+        r = ROW_CLEARANCE + k
+        if k < n_clear:
+            for j in range(6):
+                c[r, j] = dt * clear_grad[k, j]
+            lo = gamma * (d_safe - clear_d[k])
+            l[r] = lo if lo < 0.0 else 0.0
+        else:
+            l[r] = -INF
+        u[r] = INF
+    for i in range(3):
+        lb[i] = -v_plat
+        ub[i] = v_plat
+        lb[3 + i] = -w_plat
+        ub[3 + i] = w_plat
+        lb[6 + i] = 0.0
+        ub[6 + i] = INF
+        lb[9 + i] = 0.0
+        ub[9 + i] = INF
+
+
+class TwistQP:
+    """The per-cycle QP: arrays built once, rewritten in place, one persistent solver."""
+
+    def __init__(self, solver: QPSolver) -> None:
+        self.solver = solver
+        self.h = np.eye(N_VARS)
+        self.g = np.zeros(N_VARS)
+        self.c = np.zeros((N_ROWS, N_VARS))
+        self.l = np.full(N_ROWS, -INF)
+        self.u = np.full(N_ROWS, INF)
+        self.lb = np.full(N_VARS, -1.0)
+        self.ub = np.full(N_VARS, 1.0)
+        self.lb[6:] = 0.0
+        self.ub[6:] = INF
+        self.solver.setup(self.h, self.g, self.c, self.l, self.u, self.lb, self.ub)
+        self.x = self.solver.x
+
+    def solve(self) -> int:
+        """Solve the data currently in the arrays; returns the solver status (0 = solved)."""
+        return self.solver.solve(self.h, self.g, self.c, self.l, self.u, self.lb, self.ub)
+
+    def active_groups(self, tol: float = 1e-7) -> int:
+        """Bit mask of the constraint groups (:data:`GROUPS`) active at the solution."""
+        cx = self.c @ self.x
+        mask = 0
+        for r in range(N_ROWS):
+            if (self.l[r] > -INF and cx[r] - self.l[r] <= tol * (1 + abs(self.l[r]))) or (
+                self.u[r] < INF and self.u[r] - cx[r] <= tol * (1 + abs(self.u[r]))
+            ):
+                if r >= ROW_CLEARANCE:
+                    mask |= 1 << 5
+                else:
+                    mask |= 1 << (r // 6)
+        return mask

@@ -1,0 +1,289 @@
+"""Persistent QP solvers behind one small interface, chosen by a solver profile.
+
+Every backend solves the same dense problem with a fixed structure::
+
+    minimise ½ xᵀ H x + gᵀ x   subject to   l ≤ C x ≤ u,   lb ≤ x ≤ ub
+
+It is set up once with the structure and updated in place each cycle
+(``update`` then ``solve``); the primal solution lands in the preallocated
+``x`` array. Backends: ``daqp`` (dual active set; workspace reused),
+``proxqp`` (proxsuite dense, warm-started), ``osqp`` (OSQP's persistent
+interface with tightened tolerances and warm start; the CSC pattern is dense
+so values update in place). Infinite bounds are passed as ±:data:`INF`.
+
+Solver profiles (``solvers/*.toml``)::
+
+    name = "daqp"
+    backend = "daqp"          # daqp | proxqp | osqp
+    [settings]                # passed to the backend (names as the backend spells them)
+    primal_tol = 1e-9
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from robocrane.config import Table, read_toml
+from robocrane.errors import ConfigError
+
+FloatArray = NDArray[np.float64]
+Backend = Literal["daqp", "proxqp", "osqp"]
+BACKENDS: tuple[Backend, ...] = ("daqp", "proxqp", "osqp")
+INF = 1e20
+
+STATUS_OK = 0
+STATUS_FAILED = 1
+
+SOLVERS_DIR = Path(__file__).resolve().parents[3] / "solvers"
+
+
+class SolverProfileError(ConfigError):
+    """A solver profile file is malformed."""
+
+
+@dataclass(frozen=True)
+class SolverProfile:
+    """A QP backend and its settings (from ``solvers/NAME.toml``)."""
+
+    name: str
+    backend: Backend
+    settings: dict[str, float | int | bool] = field(default_factory=dict)
+    source: str = ""
+
+
+_KNOWN_SETTINGS: dict[str, tuple[str, ...]] = {
+    "daqp": ("primal_tol", "dual_tol", "zero_tol", "pivot_tol", "progress_tol", "cycle_tol",
+             "iter_limit", "eps_prox", "eta_prox", "rho_soft", "rel_subopt", "abs_subopt",
+             "sing_tol", "refactor_tol"),
+    "proxqp": ("eps_abs", "eps_rel", "max_iter", "verbose", "check_duality_gap",
+               "eps_duality_gap_abs", "eps_duality_gap_rel"),
+    "osqp": ("eps_abs", "eps_rel", "eps_prim_inf", "eps_dual_inf", "max_iter", "polishing",
+             "polish_refine_iter", "rho", "sigma", "alpha", "adaptive_rho", "scaling",
+             "check_termination", "warm_starting", "verbose"),
+}
+
+
+def load_solver_profile(path_or_name: str | Path) -> SolverProfile:
+    """Load ``solvers/NAME.toml`` (a path, or a shipped profile's name)."""
+    p = Path(path_or_name)
+    if not p.exists() and p.suffix != ".toml" and len(p.parts) == 1:
+        p = SOLVERS_DIR / f"{path_or_name}.toml"
+    root = Table(read_toml(p, SolverProfileError), str(p), "", SolverProfileError)
+    name = root.string("name")
+    backend = root.string("backend", choices=BACKENDS)
+    root.string("description", "")
+    st = root.table("settings", required=False)
+    settings: dict[str, float | int | bool] = {}
+    for key in list(st.data):
+        if key not in _KNOWN_SETTINGS[backend]:
+            raise st.fail(key, f"unknown {backend} setting (known: "
+                          f"{', '.join(_KNOWN_SETTINGS[backend])})")
+        v = st.raw(key)
+        if isinstance(v, bool):
+            settings[key] = v
+        elif isinstance(v, int):
+            settings[key] = st.integer(key, minimum=0)
+        else:
+            settings[key] = st.number(key, nonnegative=True)
+    st.finish()
+    root.finish()
+    return SolverProfile(name, backend, settings, str(p))  # type: ignore[arg-type]
+
+
+class QPSolver(Protocol):
+    """A persistent solver for a QP of fixed structure (see the module docstring)."""
+
+    name: str
+    x: FloatArray
+    iterations: int
+    solve_time_s: float
+
+    def setup(self, h: FloatArray, g: FloatArray, c: FloatArray, l: FloatArray,
+              u: FloatArray, lb: FloatArray, ub: FloatArray) -> None: ...
+
+    def solve(self, h: FloatArray, g: FloatArray, c: FloatArray, l: FloatArray,
+              u: FloatArray, lb: FloatArray, ub: FloatArray) -> int:
+        """Update the data in place and solve; returns a status (0 = solved)."""
+        ...
+
+
+def _clip(v: FloatArray, out: FloatArray) -> FloatArray:
+    np.clip(v, -INF, INF, out=out)
+    return out
+
+
+class DaqpSolver:
+    """DAQP (dual active set) through its reusable ``daqp.Model`` workspace."""
+
+    def __init__(self, settings: dict[str, Any] | None = None) -> None:
+        import daqp
+
+        self.name = "daqp"
+        self._settings = {"primal_tol": 1e-9, **(settings or {})}
+        self._model = daqp.Model()
+        self.x = np.zeros(0)
+        self.iterations = 0
+        self.solve_time_s = 0.0
+
+    def setup(self, h: FloatArray, g: FloatArray, c: FloatArray, l: FloatArray,
+              u: FloatArray, lb: FloatArray, ub: FloatArray) -> None:
+        n, m = h.shape[0], c.shape[0]
+        self._lo = np.empty(n + m)
+        self._hi = np.empty(n + m)
+        self._fill_bounds(l, u, lb, ub)
+        self._h = np.array(h, order="C")
+        self._g = np.array(g)
+        self._c = np.array(c, order="C")
+        self._model.setup(self._h, self._g, self._c, self._hi, self._lo)
+        s = self._model.settings
+        for k, v in self._settings.items():
+            s[k] = v
+        self._model.settings = s
+        self.x = np.zeros(n)
+
+    def _fill_bounds(self, l: FloatArray, u: FloatArray, lb: FloatArray, ub: FloatArray) -> None:
+        n = lb.shape[0]
+        _clip(lb, self._lo[:n])
+        _clip(l, self._lo[n:])
+        _clip(ub, self._hi[:n])
+        _clip(u, self._hi[n:])
+
+    def solve(self, h: FloatArray, g: FloatArray, c: FloatArray, l: FloatArray,
+              u: FloatArray, lb: FloatArray, ub: FloatArray) -> int:
+        self._fill_bounds(l, u, lb, ub)
+        self._h[...] = h
+        self._g[...] = g
+        self._c[...] = c
+        t0 = time.perf_counter()
+        self._model.update(H=self._h, f=self._g, A=self._c, bupper=self._hi, blower=self._lo)
+        x, _f, flag, info = self._model.solve()
+        self.solve_time_s = time.perf_counter() - t0
+        self.iterations = int(info.get("iterations", 0))
+        if flag <= 0 or not np.all(np.isfinite(x)):
+            return STATUS_FAILED
+        self.x[...] = x
+        return STATUS_OK
+
+
+class ProxqpSolver:
+    """proxsuite's dense ProxQP, warm-started from the previous solution."""
+
+    def __init__(self, settings: dict[str, Any] | None = None) -> None:
+        self.name = "proxqp"
+        self._settings = {"eps_abs": 1e-9, "eps_rel": 0.0, **(settings or {})}
+        self.x = np.zeros(0)
+        self.iterations = 0
+        self.solve_time_s = 0.0
+
+    def setup(self, h: FloatArray, g: FloatArray, c: FloatArray, l: FloatArray,
+              u: FloatArray, lb: FloatArray, ub: FloatArray) -> None:
+        from proxsuite import proxqp
+
+        n, m = h.shape[0], c.shape[0]
+        self._qp = proxqp.dense.QP(n, 0, m, True)
+        for k, v in self._settings.items():
+            setattr(self._qp.settings, k, v)
+        self._qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+        self._l, self._u = np.empty(m), np.empty(m)
+        self._lb, self._ub = np.empty(n), np.empty(n)
+        self._qp.init(h, g, None, None, c, _clip(l, self._l), _clip(u, self._u),
+                      _clip(lb, self._lb), _clip(ub, self._ub))
+        # proxsuite 0.8 can crash when the first call after init is an update: solve once now
+        self._qp.solve()
+        self.x = np.zeros(n)
+
+    def solve(self, h: FloatArray, g: FloatArray, c: FloatArray, l: FloatArray,
+              u: FloatArray, lb: FloatArray, ub: FloatArray) -> int:
+        from proxsuite import proxqp
+
+        t0 = time.perf_counter()
+        self._qp.update(H=h, g=g, C=c, l=_clip(l, self._l), u=_clip(u, self._u),
+                        l_box=_clip(lb, self._lb), u_box=_clip(ub, self._ub))
+        self._qp.solve()
+        self.solve_time_s = time.perf_counter() - t0
+        res = self._qp.results
+        self.iterations = int(res.info.iter)
+        if res.info.status != proxqp.QPSolverOutput.PROXQP_SOLVED:
+            return STATUS_FAILED
+        self.x[...] = res.x
+        return STATUS_OK
+
+
+class OsqpSolver:
+    """OSQP's persistent interface: dense CSC pattern, values updated in place, warm start.
+
+    OSQP's default tolerances let constraints slip by ~1e-2; the defaults here
+    are tightened (1e-7) with polishing on, and the controller re-checks the
+    result exactly anyway.
+    """
+
+    def __init__(self, settings: dict[str, Any] | None = None) -> None:
+        self.name = "osqp"
+        self._settings = {"eps_abs": 1e-7, "eps_rel": 1e-7, "polishing": True,
+                          "warm_starting": True, "verbose": False, "max_iter": 20000,
+                          **(settings or {})}
+        self.x = np.zeros(0)
+        self.iterations = 0
+        self.solve_time_s = 0.0
+
+    def setup(self, h: FloatArray, g: FloatArray, c: FloatArray, l: FloatArray,
+              u: FloatArray, lb: FloatArray, ub: FloatArray) -> None:
+        import osqp
+        from scipy import sparse
+
+        n, m = h.shape[0], c.shape[0]
+        # dense patterns: every entry is structural, so Px/Ax keep their positions;
+        # the upper triangle of P in CSC (column-major, rows sorted) order
+        self._p_rows = np.array([i for j in range(n) for i in range(j + 1)])
+        self._p_cols = np.array([j for j in range(n) for _ in range(j + 1)])
+        p_csc = sparse.csc_matrix((np.ones(len(self._p_rows)), (self._p_rows, self._p_cols)),
+                                  shape=(n, n))
+        a_full = np.ones((n + m, n))
+        a_csc = sparse.csc_matrix(a_full)
+        self._a = np.empty((n + m, n))
+        self._a[:n] = np.eye(n)
+        self._lo, self._hi = np.empty(n + m), np.empty(n + m)
+        self._px = np.empty(len(self._p_rows))
+        self._solver = osqp.OSQP()
+        self._n = n
+        self._fill(h, c, l, u, lb, ub)
+        p_csc.data[:] = self._px
+        a_csc.data[:] = self._a.T.ravel()
+        self._solver.setup(p_csc, np.array(g), a_csc, self._lo, self._hi, **self._settings)
+        self.x = np.zeros(n)
+
+    def _fill(self, h: FloatArray, c: FloatArray, l: FloatArray, u: FloatArray,
+              lb: FloatArray, ub: FloatArray) -> None:
+        n = self._n
+        self._px[:] = h[self._p_rows, self._p_cols]
+        self._a[n:] = c
+        _clip(lb, self._lo[:n])
+        _clip(l, self._lo[n:])
+        _clip(ub, self._hi[:n])
+        _clip(u, self._hi[n:])
+
+    def solve(self, h: FloatArray, g: FloatArray, c: FloatArray, l: FloatArray,
+              u: FloatArray, lb: FloatArray, ub: FloatArray) -> int:
+        self._fill(h, c, l, u, lb, ub)
+        t0 = time.perf_counter()
+        self._solver.update(q=g, l=self._lo, u=self._hi, Px=self._px, Ax=self._a.T.ravel())
+        res = self._solver.solve()
+        self.solve_time_s = time.perf_counter() - t0
+        self.iterations = int(res.info.iter)
+        if res.info.status_val not in (1, 2) or res.x is None or not np.all(np.isfinite(res.x)):
+            return STATUS_FAILED  # 1 solved, 2 solved inaccurate (the exact check follows)
+        self.x[...] = res.x
+        return STATUS_OK
+
+
+def make_solver(profile: SolverProfile | str | Path) -> QPSolver:
+    """A fresh persistent solver for a profile (or a profile file/name)."""
+    prof = profile if isinstance(profile, SolverProfile) else load_solver_profile(profile)
+    cls = {"daqp": DaqpSolver, "proxqp": ProxqpSolver, "osqp": OsqpSolver}[prof.backend]
+    return cls(dict(prof.settings))  # type: ignore[return-value]

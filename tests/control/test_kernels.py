@@ -1,0 +1,56 @@
+"""The controller's compiled kernels against the library's statics."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from robocrane.control.kernels import STATE_OK, check_step, tension_state
+from robocrane.crane import Crane
+from robocrane.poses import integrate_twist
+from robocrane.statics import tension_jacobian
+
+from ..conftest import random_poses
+
+
+def _loads(crane: Crane, m: float, com: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return np.array([crane.platform.mass_kg, m]), np.vstack([crane.platform.com_m, com])
+
+
+def test_tension_state_matches_statics(crane: Crane) -> None:
+    rng = np.random.default_rng(40)
+    m, com = 200.0 if crane.name == "nist-large" else 20.0, np.array([0.05, 0.0, 0.3])
+    masses, coms = _loads(crane, m, com)
+    w, lengths, t, jac, ws = (np.empty((6, 6)), np.empty(6), np.empty(6), np.empty((6, 6)),
+                              np.empty(150))
+    for pose in random_poses(crane, rng, 20):
+        st = tension_state(pose, crane.base_points, crane.platform_points, crane.gravity, masses,
+                           coms, np.zeros(6), w, lengths, t, jac, ws)
+        t_ref, j_ref = tension_jacobian(crane, pose, m, com)
+        assert st == STATE_OK
+        np.testing.assert_allclose(t, t_ref, rtol=1e-10)
+        np.testing.assert_allclose(jac, j_ref, rtol=1e-9, atol=1e-9 * np.abs(j_ref).max())
+        np.testing.assert_allclose(w, crane.structure_matrix(pose))
+
+
+def test_check_step_never_accepts_an_infeasible_pose(large: Crane) -> None:
+    """Random large steps from feasible poses: whatever fraction is taken is exactly feasible."""
+    rng = np.random.default_rng(41)
+    masses, coms = _loads(large, 400.0, np.zeros(3))
+    n, d = large.upper_plane()
+    out_pose, out_t, ws = np.empty((4, 4)), np.empty(6), np.empty(120)
+    full = shortened = 0
+    for pose in random_poses(large, rng, 200, payload_mass=400.0):
+        xi = rng.normal(size=6) * np.array([2.0, 2.0, 2.0, 0.6, 0.6, 0.6])
+        s = check_step(pose, xi, 1.0, large.base_points, large.platform_points, large.gravity,
+                       masses, coms, np.zeros(6), large.cables.t_min_n, large.cables.t_max_n, n,
+                       d, large.safety.min_plane_distance_m, 8, out_pose, out_t, ws)
+        rep = large.feasibility(out_pose, 400.0)
+        assert rep.feasible or s == 0.0
+        full += s == 1.0
+        shortened += 0.0 < s < 1.0
+        if s > 0:
+            np.testing.assert_allclose(out_pose, integrate_twist(pose, xi, s), atol=1e-12)
+            np.testing.assert_allclose(out_t, rep.tensions, rtol=1e-9)
+        else:
+            np.testing.assert_array_equal(out_pose, pose)
+    assert full > 0 and shortened > 0  # the test exercised both outcomes
