@@ -326,7 +326,6 @@ def geometric_stiffness_into(pose, a, b, t, out):  # pragma: no cover - compiled
         u2 = l2 / ln
         s = t[c] / ln
         u = (u0, u1, u2)
-        r = (r0, r1, r2)
         for i in range(3):
             for j in range(3):
                 p[i, j] = (1.0 if i == j else 0.0) - u[i] * u[j]

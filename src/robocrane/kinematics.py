@@ -100,6 +100,12 @@ class SixLegMechanism:
         _kernels.lengths_batch(t, self.base_points, self.platform_points, out)
         return out
 
+    def cable_lengths_into(self, pose: FloatArray, out: FloatArray) -> FloatArray:
+        """Allocation-free lengths of one C-contiguous ``(4, 4)`` pose into ``out (6,)``."""
+        _kernels.lengths_batch(pose.reshape(1, 4, 4), self.base_points, self.platform_points,
+                               out.reshape(1, 6))
+        return out
+
     def cable_vectors(self, pose: ArrayLike) -> FloatArray:
         """Cable vectors ``ℓ_i = a_i − (p + R·b_i)`` as ``(6, 3)`` rows [m] (platform → exit)."""
         t = np.asarray(pose, dtype=np.float64)

@@ -286,7 +286,8 @@ def tension_jacobian(
     k = geometric_stiffness(crane, t_pose, tens) + load_stiffness(
         crane, t_pose, payload_mass, payload_com
     )
-    return tens, np.linalg.solve(w_matrix, k)
+    jac = np.asarray(np.linalg.solve(w_matrix, k), dtype=np.float64)
+    return tens, jac
 
 
 def stiffness_matrix(

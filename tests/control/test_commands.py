@@ -22,7 +22,8 @@ def test_twist_matches_composition(frame: int) -> None:
     rng = np.random.default_rng(30)
     dt = 1e-4
     for _ in range(50):
-        pose = pose_from_xyzrpy(*rng.uniform(-0.5, 0.5, 3) + [0, 0, 3], *rng.uniform(-0.3, 0.3, 3))
+        pose = pose_from_xyzrpy(*(rng.uniform(-0.5, 0.5, 3) + np.array([0, 0, 3])),
+                                *rng.uniform(-0.3, 0.3, 3))
         axes = rng.uniform(-1, 1, 6)
         rate, v_max, w_max = 0.7, 0.1, 0.2
         xi = np.empty(6)

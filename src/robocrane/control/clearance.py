@@ -82,8 +82,9 @@ class ClearanceModel:
         if crane.force_sensor is not None:  # the plate under the platform belongs to it
             fs = crane.force_sensor
             plate = fs.position_m
-            lo = np.minimum(lo, plate - [fs.plate_half_size_m, fs.plate_half_size_m, 0.0])
-            hi = np.maximum(hi, plate + [fs.plate_half_size_m, fs.plate_half_size_m, 0.0])
+            reach = np.array([fs.plate_half_size_m, fs.plate_half_size_m, 0.0])
+            lo = np.minimum(lo, plate - reach)
+            hi = np.maximum(hi, plate + reach)
         half = np.maximum((hi - lo) / 2.0, 0.02)
         self.bodies: list[_Body] = [
             _Body("platform", coal.Box(*(2.0 * half)), 0, (hi + lo) / 2.0,
