@@ -155,3 +155,87 @@ def check_step(pose, xi, dt, a, b, gravity, masses, coms, extra, t_min, t_max, p
         for j in range(4):
             out_pose[i, j] = pose[i, j]
     return 0.0
+
+
+@njit(cache=True)
+def unwrap_lengths(raw, last_raw, total, bits, cpm, home_lengths, lengths, lengths_prev,
+                   lspeed, dt):  # pragma: no cover - compiled
+    """Encoder stage: raw wrapping counters → continuous counts → lengths and speeds.
+
+    ``total`` (int64) accumulates the shortest signed differences modulo
+    ``2**bits``; lengths are ``home + total / counts_per_m``. Returns the
+    largest length change of this cycle [m] (the encoder-jump check).
+    """
+    mask = (1 << bits) - 1 if bits < 64 else -1
+    half = 1 << (bits - 1) if bits < 64 else 0
+    worst = 0.0
+    for i in range(6):
+        if bits < 64:
+            d = (raw[i] - last_raw[i]) & mask
+            if d >= half:
+                d -= 1 << bits
+        else:
+            d = raw[i] - last_raw[i]
+        last_raw[i] = raw[i]
+        total[i] += d
+        length = home_lengths[i] + total[i] / cpm[i]
+        change = length - lengths_prev[i]
+        if abs(change) > worst or not math.isfinite(change):
+            worst = abs(change) if math.isfinite(change) else math.inf
+        lengths[i] = length
+        lspeed[i] = change / dt
+        lengths_prev[i] = length
+    return worst
+
+
+@njit(cache=True)
+def setpoint_counts(lengths, home_lengths, cpm, bits, out):  # pragma: no cover - compiled
+    """Cable-length set-points → raw counter values (rounded, wrapped to ``bits``)."""
+    mask = (1 << bits) - 1 if bits < 64 else -1
+    for i in range(6):
+        c = np.int64(round((lengths[i] - home_lengths[i]) * cpm[i]))
+        out[i] = c & mask if bits < 64 else c
+
+
+@njit(cache=True)
+def tension_margin(tensions, t_min, t_max):  # pragma: no cover - compiled
+    """(smallest margin inside [t_min, t_max] [N], its cable)."""
+    best = math.inf
+    k = 0
+    for i in range(6):
+        m = min(tensions[i] - t_min, t_max - tensions[i])
+        if m < best:
+            best = m
+            k = i
+    return best, k
+
+
+@njit(cache=True)
+def active_mask(c, lower, upper, x, inf, tol, group_rows, clearance_row):  # pragma: no cover
+    """Bit mask of constraint groups active at ``x`` (group = row // group_rows;
+    rows from ``clearance_row`` on form one group)."""
+    mask = 0
+    for r in range(c.shape[0]):
+        v = 0.0
+        for j in range(c.shape[1]):
+            v += c[r, j] * x[j]
+        lo = lower[r]
+        hi = upper[r]
+        act = (lo > -inf and v - lo <= tol * (1.0 + abs(lo))) or (
+            hi < inf and hi - v <= tol * (1.0 + abs(hi)))
+        if act:
+            g = clearance_row // group_rows if r >= clearance_row else r // group_rows
+            mask |= 1 << g
+    return mask
+
+
+@njit(cache=True)
+def plane_rows(pose, b, plane_n, plane_d, attach_r, dist):  # pragma: no cover - compiled
+    """``attach_r = R·b_i`` and each attachment point's distance below the upper plane."""
+    for i in range(6):
+        s = 0.0
+        for r in range(3):
+            v = pose[r, 0] * b[i, 0] + pose[r, 1] * b[i, 1] + pose[r, 2] * b[i, 2]
+            attach_r[i, r] = v
+            s += plane_n[r] * (pose[r, 3] + v)
+        dist[i] = s - plane_d

@@ -11,7 +11,7 @@ command                 effect
 ``servo-off``           drives disabled, brakes on
 ``rate-zero``           cp := 0 (seed button 1)
 ``rate-down``/``-up``   cp −= / += step, bounded to [0, 1] (seed buttons 2, 3)
-``translate``           toggle translation only along one direction (button 5):
+``translate-one-axis`` toggle translation only along one direction (button 5):
                         the direction is the dominant translation axis of the
                         first input after selecting it; rotations are ignored
 ``force``               toggle force control along platform Z (button 6)
@@ -58,14 +58,14 @@ DEFAULT_BUTTONS: dict[int, str] = {
     1: "rate-zero",
     2: "rate-down",
     3: "rate-up",
-    5: "translate",
+    5: "translate-one-axis",
     6: "force",
     7: "tool-frame",
 }
 """The seed's button map (DESIGN §4)."""
 
 COMMANDS = (
-    "servo", "servo-off", "rate-zero", "rate-down", "rate-up", "translate", "force",
+    "servo", "servo-off", "rate-zero", "rate-down", "rate-up", "translate-one-axis", "force",
     "tool-frame", "stiffness", "home", "stop", "reset",
 )
 
@@ -138,7 +138,7 @@ class ModeState:
         elif name == "rate-up":
             self.rate = min(1.0, round(self.rate + self.rate_step, 9))
         elif m == Mode.OFF:
-            ok = name.startswith("frame:") or name in ("translate", "tool-frame")
+            ok = name.startswith("frame:") or name in ("translate-one-axis", "tool-frame")
             if ok:
                 self._frame_command(name, tools)
         elif name == "force":
@@ -154,7 +154,7 @@ class ModeState:
         return ok
 
     def _frame_command(self, name: str, tools: tuple[str, ...]) -> bool:
-        if name == "translate":
+        if name == "translate-one-axis":
             self.translate_only = not self.translate_only
             self.translate_axis = -1
             return True

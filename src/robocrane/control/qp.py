@@ -158,29 +158,22 @@ class TwistQP:
         self.h = np.eye(N_VARS)
         self.g = np.zeros(N_VARS)
         self.c = np.zeros((N_ROWS, N_VARS))
-        self.l = np.full(N_ROWS, -INF)
-        self.u = np.full(N_ROWS, INF)
-        self.lb = np.full(N_VARS, -1.0)
-        self.ub = np.full(N_VARS, 1.0)
+        # stacked bounds (variables first, then rows) with views for each part
+        self.lower = np.full(N_VARS + N_ROWS, -INF)
+        self.upper = np.full(N_VARS + N_ROWS, INF)
+        self.lb, self.l = self.lower[:N_VARS], self.lower[N_VARS:]
+        self.ub, self.u = self.upper[:N_VARS], self.upper[N_VARS:]
+        self.lb[:6], self.ub[:6] = -1.0, 1.0
         self.lb[6:] = 0.0
-        self.ub[6:] = INF
-        self.solver.setup(self.h, self.g, self.c, self.l, self.u, self.lb, self.ub)
+        self.solver.setup(self.h, self.g, self.c, self.lower, self.upper)
         self.x = self.solver.x
 
     def solve(self) -> int:
         """Solve the data currently in the arrays; returns the solver status (0 = solved)."""
-        return self.solver.solve(self.h, self.g, self.c, self.l, self.u, self.lb, self.ub)
+        return self.solver.solve(self.h, self.g, self.c, self.lower, self.upper)
 
     def active_groups(self, tol: float = 1e-7) -> int:
         """Bit mask of the constraint groups (:data:`GROUPS`) active at the solution."""
-        cx = self.c @ self.x
-        mask = 0
-        for r in range(N_ROWS):
-            if (self.l[r] > -INF and cx[r] - self.l[r] <= tol * (1 + abs(self.l[r]))) or (
-                self.u[r] < INF and self.u[r] - cx[r] <= tol * (1 + abs(self.u[r]))
-            ):
-                if r >= ROW_CLEARANCE:
-                    mask |= 1 << 5
-                else:
-                    mask |= 1 << (r // 6)
-        return mask
+        from robocrane.control.kernels import active_mask
+
+        return int(active_mask(self.c, self.l, self.u, self.x, INF, tol, 6, ROW_CLEARANCE))

@@ -21,6 +21,7 @@ Solver profiles (``solvers/*.toml``)::
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -97,25 +98,25 @@ def load_solver_profile(path_or_name: str | Path) -> SolverProfile:
 
 
 class QPSolver(Protocol):
-    """A persistent solver for a QP of fixed structure (see the module docstring)."""
+    """A persistent solver for a QP of fixed structure (see the module docstring).
+
+    Bounds are stacked: ``lower``/``upper`` have ``n + m`` entries, the first
+    ``n`` bound the variables, the other ``m`` the rows of ``C`` (DAQP's own
+    layout), already clipped to ±:data:`INF`.
+    """
 
     name: str
     x: FloatArray
     iterations: int
     solve_time_s: float
 
-    def setup(self, h: FloatArray, g: FloatArray, c: FloatArray, l: FloatArray,
-              u: FloatArray, lb: FloatArray, ub: FloatArray) -> None: ...
+    def setup(self, h: FloatArray, g: FloatArray, c: FloatArray, lower: FloatArray,
+              upper: FloatArray) -> None: ...
 
-    def solve(self, h: FloatArray, g: FloatArray, c: FloatArray, l: FloatArray,
-              u: FloatArray, lb: FloatArray, ub: FloatArray) -> int:
-        """Update the data in place and solve; returns a status (0 = solved)."""
+    def solve(self, h: FloatArray, g: FloatArray, c: FloatArray, lower: FloatArray,
+              upper: FloatArray) -> int:
+        """Take the (updated) data and solve; returns a status (0 = solved)."""
         ...
-
-
-def _clip(v: FloatArray, out: FloatArray) -> FloatArray:
-    np.clip(v, -INF, INF, out=out)
-    return out
 
 
 class DaqpSolver:
@@ -131,43 +132,25 @@ class DaqpSolver:
         self.iterations = 0
         self.solve_time_s = 0.0
 
-    def setup(self, h: FloatArray, g: FloatArray, c: FloatArray, l: FloatArray,
-              u: FloatArray, lb: FloatArray, ub: FloatArray) -> None:
-        n, m = h.shape[0], c.shape[0]
-        self._lo = np.empty(n + m)
-        self._hi = np.empty(n + m)
-        self._fill_bounds(l, u, lb, ub)
-        self._h = np.array(h, order="C")
-        self._g = np.array(g)
-        self._c = np.array(c, order="C")
-        self._model.setup(self._h, self._g, self._c, self._hi, self._lo)
-        s = self._model.settings
+    def setup(self, h: FloatArray, g: FloatArray, c: FloatArray, lower: FloatArray,
+              upper: FloatArray) -> None:
+        self._model.setup(h, g, c, upper, lower)
+        st = self._model.settings
         for k, v in self._settings.items():
-            s[k] = v
-        self._model.settings = s
-        self.x = np.zeros(n)
+            st[k] = v
+        self._model.settings = st
+        self.x = np.zeros(h.shape[0])
 
-    def _fill_bounds(self, l: FloatArray, u: FloatArray, lb: FloatArray, ub: FloatArray) -> None:
-        n = lb.shape[0]
-        _clip(lb, self._lo[:n])
-        _clip(l, self._lo[n:])
-        _clip(ub, self._hi[:n])
-        _clip(u, self._hi[n:])
-
-    def solve(self, h: FloatArray, g: FloatArray, c: FloatArray, l: FloatArray,
-              u: FloatArray, lb: FloatArray, ub: FloatArray) -> int:
-        self._fill_bounds(l, u, lb, ub)
-        self._h[...] = h
-        self._g[...] = g
-        self._c[...] = c
+    def solve(self, h: FloatArray, g: FloatArray, c: FloatArray, lower: FloatArray,
+              upper: FloatArray) -> int:
         t0 = time.perf_counter()
-        self._model.update(H=self._h, f=self._g, A=self._c, bupper=self._hi, blower=self._lo)
+        self._model.update(H=h, f=g, A=c, bupper=upper, blower=lower)
         x, _f, flag, info = self._model.solve()
         self.solve_time_s = time.perf_counter() - t0
-        self.iterations = int(info.get("iterations", 0))
-        if flag <= 0 or not np.all(np.isfinite(x)):
+        self.iterations = int(info["iterations"])
+        if flag <= 0 or not math.isfinite(float(x.sum())):
             return STATUS_FAILED
-        self.x[...] = x
+        self.x[:] = x
         return STATUS_OK
 
 
@@ -181,37 +164,35 @@ class ProxqpSolver:
         self.iterations = 0
         self.solve_time_s = 0.0
 
-    def setup(self, h: FloatArray, g: FloatArray, c: FloatArray, l: FloatArray,
-              u: FloatArray, lb: FloatArray, ub: FloatArray) -> None:
+    def setup(self, h: FloatArray, g: FloatArray, c: FloatArray, lower: FloatArray,
+              upper: FloatArray) -> None:
         from proxsuite import proxqp
 
         n, m = h.shape[0], c.shape[0]
+        self._n = n
         self._qp = proxqp.dense.QP(n, 0, m, True)
         for k, v in self._settings.items():
             setattr(self._qp.settings, k, v)
         self._qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-        self._l, self._u = np.empty(m), np.empty(m)
-        self._lb, self._ub = np.empty(n), np.empty(n)
-        self._qp.init(h, g, None, None, c, _clip(l, self._l), _clip(u, self._u),
-                      _clip(lb, self._lb), _clip(ub, self._ub))
+        self._qp.init(h, g, None, None, c, lower[n:], upper[n:], lower[:n], upper[:n])
         # proxsuite 0.8 can crash when the first call after init is an update: solve once now
         self._qp.solve()
+        self._solved = proxqp.QPSolverOutput.PROXQP_SOLVED
         self.x = np.zeros(n)
 
-    def solve(self, h: FloatArray, g: FloatArray, c: FloatArray, l: FloatArray,
-              u: FloatArray, lb: FloatArray, ub: FloatArray) -> int:
-        from proxsuite import proxqp
-
+    def solve(self, h: FloatArray, g: FloatArray, c: FloatArray, lower: FloatArray,
+              upper: FloatArray) -> int:
+        n = self._n
         t0 = time.perf_counter()
-        self._qp.update(H=h, g=g, C=c, l=_clip(l, self._l), u=_clip(u, self._u),
-                        l_box=_clip(lb, self._lb), u_box=_clip(ub, self._ub))
+        self._qp.update(H=h, g=g, C=c, l=lower[n:], u=upper[n:], l_box=lower[:n],
+                        u_box=upper[:n])
         self._qp.solve()
         self.solve_time_s = time.perf_counter() - t0
         res = self._qp.results
         self.iterations = int(res.info.iter)
-        if res.info.status != proxqp.QPSolverOutput.PROXQP_SOLVED:
+        if res.info.status != self._solved or not math.isfinite(float(res.x.sum())):
             return STATUS_FAILED
-        self.x[...] = res.x
+        self.x[:] = res.x
         return STATUS_OK
 
 
@@ -220,7 +201,7 @@ class OsqpSolver:
 
     OSQP's default tolerances let constraints slip by ~1e-2; the defaults here
     are tightened (1e-7) with polishing on, and the controller re-checks the
-    result exactly anyway.
+    result exactly anyway. The variable bounds become identity rows on top of C.
     """
 
     def __init__(self, settings: dict[str, Any] | None = None) -> None:
@@ -232,53 +213,47 @@ class OsqpSolver:
         self.iterations = 0
         self.solve_time_s = 0.0
 
-    def setup(self, h: FloatArray, g: FloatArray, c: FloatArray, l: FloatArray,
-              u: FloatArray, lb: FloatArray, ub: FloatArray) -> None:
+    def setup(self, h: FloatArray, g: FloatArray, c: FloatArray, lower: FloatArray,
+              upper: FloatArray) -> None:
         import osqp
         from scipy import sparse
 
         n, m = h.shape[0], c.shape[0]
+        self._n = n
         # dense patterns: every entry is structural, so Px/Ax keep their positions;
         # the upper triangle of P in CSC (column-major, rows sorted) order
         self._p_rows = np.array([i for j in range(n) for i in range(j + 1)])
         self._p_cols = np.array([j for j in range(n) for _ in range(j + 1)])
         p_csc = sparse.csc_matrix((np.ones(len(self._p_rows)), (self._p_rows, self._p_cols)),
                                   shape=(n, n))
-        a_full = np.ones((n + m, n))
-        a_csc = sparse.csc_matrix(a_full)
+        a_csc = sparse.csc_matrix(np.ones((n + m, n)))
         self._a = np.empty((n + m, n))
         self._a[:n] = np.eye(n)
-        self._lo, self._hi = np.empty(n + m), np.empty(n + m)
         self._px = np.empty(len(self._p_rows))
-        self._solver = osqp.OSQP()
-        self._n = n
-        self._fill(h, c, l, u, lb, ub)
+        self._ax = np.empty((n, n + m))
+        self._fill(h, c)
         p_csc.data[:] = self._px
-        a_csc.data[:] = self._a.T.ravel()
-        self._solver.setup(p_csc, np.array(g), a_csc, self._lo, self._hi, **self._settings)
+        a_csc.data[:] = self._ax.ravel()
+        self._solver = osqp.OSQP()
+        self._solver.setup(p_csc, np.array(g), a_csc, lower, upper, **self._settings)
         self.x = np.zeros(n)
 
-    def _fill(self, h: FloatArray, c: FloatArray, l: FloatArray, u: FloatArray,
-              lb: FloatArray, ub: FloatArray) -> None:
-        n = self._n
+    def _fill(self, h: FloatArray, c: FloatArray) -> None:
         self._px[:] = h[self._p_rows, self._p_cols]
-        self._a[n:] = c
-        _clip(lb, self._lo[:n])
-        _clip(l, self._lo[n:])
-        _clip(ub, self._hi[:n])
-        _clip(u, self._hi[n:])
+        self._a[self._n:] = c
+        self._ax[:] = self._a.T  # column-major values of A
 
-    def solve(self, h: FloatArray, g: FloatArray, c: FloatArray, l: FloatArray,
-              u: FloatArray, lb: FloatArray, ub: FloatArray) -> int:
-        self._fill(h, c, l, u, lb, ub)
+    def solve(self, h: FloatArray, g: FloatArray, c: FloatArray, lower: FloatArray,
+              upper: FloatArray) -> int:
+        self._fill(h, c)
         t0 = time.perf_counter()
-        self._solver.update(q=g, l=self._lo, u=self._hi, Px=self._px, Ax=self._a.T.ravel())
+        self._solver.update(q=g, l=lower, u=upper, Px=self._px, Ax=self._ax.ravel())
         res = self._solver.solve()
         self.solve_time_s = time.perf_counter() - t0
         self.iterations = int(res.info.iter)
         if res.info.status_val not in (1, 2) or res.x is None or not np.all(np.isfinite(res.x)):
             return STATUS_FAILED  # 1 solved, 2 solved inaccurate (the exact check follows)
-        self.x[...] = res.x
+        self.x[:] = res.x
         return STATUS_OK
 
 

@@ -1,0 +1,657 @@
+"""The teleoperation controller: one QP-based control cycle per :meth:`Controller.step`.
+
+The cycle (DESIGN §4), each stage timed on the status:
+
+1. **sense** — encoder counts → cable lengths (counter wrap unwrapped, jumps
+   detected), the A/D → contact force Fz, the operator input, drive status;
+2. **estimate** — forward kinematics warm-started from the last estimate;
+3. **decide** — commands from buttons (edges), the mode logic, and the desired
+   twist: the operator's in the chosen frame scaled by the rate, the force
+   mode's admittance along platform Z, or the home move;
+4. **qp** — one QP in the platform twist (:mod:`robocrane.control.qp`);
+5. **check** — the exact tensions at the next commanded pose; the step is
+   halved until they are within limits (an infeasible pose is never commanded);
+6. **shape** — ruckig turns the commanded cable lengths into jerk-limited,
+   phase-synchronised set-points;
+7. **output** — position or velocity set-points to the drives, or torques
+   (gravity-friction compensation plus a PD on the set-points, or the
+   stiffness law through a tension QP) to the D/A path.
+
+``step()`` never raises and allocates nothing beyond what the device and
+solver bindings do: work arrays are built in the constructor; an unexpected
+exception from a device becomes a latched fault, as a NaN reading, an encoder
+jump, a drive fault or stale forward kinematics do. A fault halts all six
+winches together (synchronised stop) and stays latched until ``reset``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from robocrane.control import kernels
+from robocrane.control.clearance import ClearanceModel
+from robocrane.control.commands import (
+    FRAME_BASE_ALIGNED,
+    FRAME_NAMES,
+    FRAME_TOOL,
+    operator_twist,
+)
+from robocrane.control.compensation import OMEGA_EPS_RAD_S, compensation_torques
+from robocrane.control.modes import MODE_NAMES, Mode, ModeState
+from robocrane.control.profiles import PROFILE_ERROR, WinchProfiles
+from robocrane.control.qp import GROUPS, MAX_CLEARANCE_ROWS, TwistQP, fill_qp
+from robocrane.control.settings import ControllerSettings
+from robocrane.control.solvers import INF, STATUS_OK, DaqpSolver, SolverProfile, make_solver
+from robocrane.crane import Crane
+from robocrane.devices.interfaces import (
+    AnalogInputs,
+    Clock,
+    DriveStatus,
+    OperatorInputDevice,
+    TorqueOutput,
+    WinchDrives,
+)
+from robocrane.errors import RobocraneError
+from robocrane.poses import log_so3
+
+FloatArray = NDArray[np.float64]
+
+STAGES = ("sense", "estimate", "decide", "qp", "check", "shape", "output", "total")
+
+
+@dataclass
+class Devices:
+    """What the controller talks to (real hardware or the simulated crane)."""
+
+    drives: WinchDrives
+    operator: OperatorInputDevice
+    clock: Clock
+    torque: TorqueOutput | None = None
+    analog: AnalogInputs | None = None
+    force_channel: int | None = None
+    load_cell_channels: tuple[int, ...] = ()
+    load_cell_n_per_v: float = 1.0
+
+
+@dataclass
+class StepStatus:
+    """What one cycle decided (mutated in place every cycle; copy what you keep).
+
+    Attributes:
+        t_s: clock time at the start of the cycle [s].
+        mode: :class:`Mode`; ``frame``: command-frame code; ``rate``: cp.
+        active: bit mask of active QP constraint groups (:meth:`active_names`).
+        min_margin_n: smallest tension margin at the commanded pose; ``limiting_cable``
+            its cable (0-based).
+        step_fraction: the fraction of the QP's step the exact check allowed.
+        qp_ok: the QP returned a solution (else the step was zero).
+        fk_iterations, fk_residual_m: the estimate's forward kinematics.
+        force_z_n: the contact force reading [N].
+        stale_input: the operator input was stale this cycle.
+        fault: the latched fault's reason ("" when none).
+        timings_s: per-stage durations (:data:`STAGES`) [s].
+    """
+
+    t_s: float = 0.0
+    mode: Mode = Mode.OFF
+    frame: int = 0
+    rate: float = 0.0
+    active: int = 0
+    min_margin_n: float = 0.0
+    limiting_cable: int = 0
+    step_fraction: float = 1.0
+    qp_ok: bool = True
+    fk_iterations: int = 0
+    fk_residual_m: float = 0.0
+    force_z_n: float = 0.0
+    stale_input: bool = True
+    fault: str = ""
+    timings_s: FloatArray = field(default_factory=lambda: np.zeros(len(STAGES)))
+
+    def active_names(self) -> list[str]:
+        """Names of the active constraint groups."""
+        return sorted({GROUPS[i] for i in range(len(GROUPS)) if self.active >> i & 1})
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "t_s": self.t_s, "mode": MODE_NAMES[self.mode], "frame": FRAME_NAMES[self.frame],
+            "rate": self.rate, "active": self.active_names(), "min_margin_n": self.min_margin_n,
+            "limiting_cable": self.limiting_cable + 1, "step_fraction": self.step_fraction,
+            "qp_ok": self.qp_ok, "fk_iterations": self.fk_iterations,
+            "fk_residual_m": self.fk_residual_m, "force_z_n": self.force_z_n,
+            "stale_input": self.stale_input, "fault": self.fault,
+            "timings_us": dict(zip(STAGES, (self.timings_s * 1e6).tolist(), strict=True)),
+        }
+
+
+class Controller:
+    """The control cycle on a crane model, a set of devices and a QP solver.
+
+    Args:
+        crane: the validated model.
+        devices: drives, operator input, clock (and optionally torque output, A/D).
+        solver: solver profile, or a profile name/path (``solvers/*.toml``).
+        settings: controller settings (validated here).
+        payload_mass, payload_com: the payload the controller compensates and
+            checks tensions with [kg, m in {P}].
+
+    Raises:
+        RobocraneError: invalid settings, a model without limits, or devices
+            that do not match (checked before the loop, never inside it).
+    """
+
+    def __init__(self, crane: Crane, devices: Devices, solver: SolverProfile | str = "daqp",
+                 settings: ControllerSettings | None = None, payload_mass: float = 0.0,
+                 payload_com: tuple[float, float, float] | FloatArray = (0.0, 0.0, 0.0)) -> None:
+        self.crane = crane
+        self.devices = devices
+        self.settings = s = settings or ControllerSettings()
+        s.validate()
+        if crane.limits is None or crane.winches is None or crane.encoders is None:
+            raise RobocraneError("the crane model lacks limits, winches or encoders")
+        if not (math.isfinite(payload_mass) and payload_mass >= 0.0):
+            raise RobocraneError(f"payload mass must be finite and >= 0, got {payload_mass}")
+        if s.output == "torque" and devices.torque is None:
+            raise RobocraneError("output 'torque' needs a torque output device")
+        if devices.force_channel is not None and devices.analog is None:
+            raise RobocraneError("a force-sensor channel needs analog inputs")
+        self.dt = s.period_s
+        lim = crane.limits
+        self.lim = lim
+        self.cpm = np.array(crane.encoders.counts_per_m, dtype=np.float64)
+        self.bits = crane.encoders.counter_bits
+        self.home_lengths = crane.cable_lengths(crane.home)
+        self.masses = np.array([crane.platform.mass_kg, float(payload_mass)])
+        self.coms = np.vstack([crane.platform.com_m, np.asarray(payload_com, dtype=np.float64)])
+        self.payload_mass = float(payload_mass)
+        self.plane_n, self.plane_d = crane.upper_plane()
+        self.t_lo = crane.cables.t_min_n + crane.safety.tension_margin_n
+        self.t_hi = crane.cables.t_max_n - crane.safety.tension_margin_n
+        self.tools = tuple(sorted(crane.tools))
+        self.mode = ModeState(rate=s.rate, rate_step=s.rate_step,
+                              tool=self.tools[0] if self.tools else "")
+        self.qp = TwistQP(make_solver(solver))
+        self.weights = np.array(s.qp.tracking, dtype=np.float64)
+        self.profiles = WinchProfiles(crane, self.dt)
+        payload_half = None
+        if payload_mass > 0:
+            payload_half = np.array([0.25, 0.25, 0.25])
+        self.clearance = ClearanceModel(crane, payload_half, self.coms[1])
+        w = crane.winches
+        self.w_radius = np.array(w.drum_radius_m)
+        self.w_ratio = np.array(w.gear_ratio)
+        self.w_inertia = np.array(w.inertia_kg_m2)
+        self.w_limit = np.array(w.torque_limit_nm)
+        self.coulomb = np.array(s.friction_coulomb_nm or w.coulomb_friction_nm, dtype=np.float64)
+        self.viscous = np.array(s.friction_viscous_nm_s or w.viscous_friction_nm_s,
+                                dtype=np.float64)
+        self._alloc()
+        self.status = StepStatus(rate=s.rate)
+        self._started = False
+
+    # -- construction ------------------------------------------------------------
+    def _alloc(self) -> None:
+        z6 = lambda: np.zeros(6)  # noqa: E731
+        self.raw_counts = np.zeros(6, dtype=np.int64)
+        self.counts = np.zeros(6, dtype=np.int64)
+        self.prev_counts = np.zeros(6, dtype=np.int64)
+        self.last_raw = np.zeros(6, dtype=np.int64)
+        self.lengths_meas = z6()
+        self.lengths_prev = z6()
+        self.lspeed_meas = z6()
+        self.pose_est = np.array(self.crane.home)
+        self.pose_guess = np.array(self.crane.home)
+        self.pose_cmd = np.array(self.crane.home)
+        self.pose_next = np.array(self.crane.home)
+        self.pose_ref = np.array(self.crane.home)  # stiffness-mode reference
+        self.twist_est = z6()
+        self.xi_des = z6()
+        self.xi_prev = z6()
+        self.xi = z6()
+        self.lspeed_cmd = z6()
+        self.lspeed_prev = z6()
+        self.lengths_cmd = z6()
+        self.lengths_next = z6()
+        self.setpoint_counts = np.zeros(6, dtype=np.int64)
+        self.v_counts = z6()
+        self.a_counts = z6()
+        self.torques = z6()
+        self.tensions_cmd = z6()
+        self.tensions_next = z6()
+        self.tens_des = z6()
+        self.w_mat = np.zeros((6, 6))
+        self.j_t = np.zeros((6, 6))
+        self.attach_r = np.zeros((6, 3))
+        self.plane_dist = z6()
+        self.extra = z6()
+        self.ws_state = np.empty(150)
+        self.ws_check = np.empty(120)
+        self.clear_grad = np.zeros((MAX_CLEARANCE_ROWS, 6))
+        self.clear_d = np.zeros(MAX_CLEARANCE_ROWS)
+        self.n_clear = 0
+        self.cycle = 0
+        self.analog_buf = np.zeros(16)
+        self.axes = z6()
+        self.buttons_prev: frozenset[int] = frozenset()
+        self.drive_status = DriveStatus()
+        self.halted = False
+        self.tool_pose = np.eye(4)
+        self.e6 = z6()
+        self._tension_qp: DaqpSolver | None = None
+
+    # -- lifecycle ---------------------------------------------------------------
+    def start(self) -> None:
+        """Read the encoders once, estimate the pose and get ready (drives stay off).
+
+        The encoders count from the home pose (counts = counts_per_m·(L − L_home)).
+
+        Raises:
+            RobocraneError: the first reading is unusable (before the loop).
+        """
+        d = self.devices.drives
+        d.read_counts(self.raw_counts)
+        self.last_raw[:] = self.raw_counts
+        self.counts[:] = _signed(self.raw_counts, self.bits)
+        np.divide(self.counts, self.cpm, out=self.lengths_meas)
+        self.lengths_meas += self.home_lengths
+        res = self.crane.forward_kinematics(self.lengths_meas, self.crane.home)
+        self.pose_est[:] = res.pose
+        self.pose_cmd[:] = res.pose
+        self.pose_guess[:] = res.pose
+        self.lengths_prev[:] = self.lengths_meas
+        self.prev_counts[:] = self.counts
+        self.profiles.reset(self.lengths_meas)
+        self._started = True
+
+    def command(self, name: str) -> bool:
+        """Apply a mode command now (front panel, scripts); returns whether it took effect."""
+        before = self.mode.mode
+        ok = self.mode.command(name, self.devices.clock.now(), self.tools)
+        if ok:
+            self._on_mode_change(before)
+        return ok
+
+    # -- the cycle ---------------------------------------------------------------
+    def step(self) -> StepStatus:
+        """Run one control cycle; never raises (faults are latched and reported)."""
+        st = self.status
+        clock = time.perf_counter
+        t0 = clock()
+        try:
+            self._step(st, t0)
+        except Exception as exc:  # a device or binding failed: stop everything, report
+            self._fault(f"unexpected {type(exc).__name__}: {exc}")
+            self._output_halt()
+        st.mode = self.mode.mode
+        st.frame = self.mode.frame
+        st.rate = self.mode.rate
+        st.fault = self.mode.fault_reason
+        st.timings_s[7] = clock() - t0
+        self.cycle += 1
+        return st
+
+    def _step(self, st: StepStatus, t0: float) -> None:
+        clock = time.perf_counter
+        dev = self.devices
+        dt = self.dt
+        if not self._started:
+            self.start()
+        st.t_s = dev.clock.now()
+        # 1. sense
+        dev.drives.read_counts(self.raw_counts)
+        jump = kernels.unwrap_lengths(self.raw_counts, self.last_raw, self.counts, self.bits,
+                                      self.cpm, self.home_lengths, self.lengths_meas,
+                                      self.lengths_prev, self.lspeed_meas, dt)
+        fz = 0.0
+        if dev.analog is not None:
+            dev.analog.read(self.analog_buf)
+            if dev.force_channel is not None:
+                fs = self.crane.force_sensor
+                v = float(self.analog_buf[dev.force_channel])
+                fz = (v - fs.offset_v) / fs.scale_v_per_m * fs.stiffness_n_m if fs else v
+        st.force_z_n = fz
+        op = dev.operator.read()
+        stale = op.stale or (st.t_s - op.t_s) > self.settings.operator_timeout_s
+        st.stale_input = stale
+        ds = dev.drives.status(self.drive_status)
+        t1 = clock()
+        st.timings_s[0] = t1 - t0
+        mode = self.mode.mode
+        if mode not in (Mode.FAULT, Mode.STOPPED):
+            if not math.isfinite(jump) or jump > self.settings.encoder_jump_m:
+                self._fault(f"encoder jump of {jump:.3f} m in one cycle")
+            elif not (math.isfinite(fz) and abs(fz) < self.settings.force_range_n):
+                self._fault(f"contact-force reading out of range ({fz})")
+            elif ds.any_fault:
+                self._fault("drive fault: " + "; ".join(ds.describe()))
+            elif not np.all(np.isfinite(op.axes)):
+                self._fault("operator input is not finite")
+        # 2. estimate
+        status, iters, resid = self.crane.forward_kinematics_into(
+            self.lengths_meas, self.pose_guess, self.pose_est, 1e-10, 20)
+        st.fk_iterations = iters
+        st.fk_residual_m = resid
+        if status == 0 or resid <= self.settings.fk_max_residual_m:
+            self.pose_guess[:] = self.pose_est
+        elif self.mode.mode not in (Mode.FAULT, Mode.STOPPED):
+            self._fault(f"forward kinematics failed (residual {resid:.2e} m)")
+        t2 = clock()
+        st.timings_s[1] = t2 - t1
+        # 3. decide: buttons (press edges), then the desired twist
+        if op.buttons != self.buttons_prev:
+            for b in op.buttons - self.buttons_prev:
+                name = self.settings.buttons.get(b)
+                if name is not None:
+                    self.command(name)
+            self.buttons_prev = op.buttons
+        mode = self.mode.mode
+        if mode in (Mode.OFF, Mode.STOPPED, Mode.FAULT):
+            self._idle_outputs(st)
+            st.timings_s[2] = clock() - t2
+            return
+        if stale:
+            self.axes[:] = 0.0
+        else:
+            self.axes[:] = op.axes
+        self._desired_twist(mode, fz)
+        t3 = clock()
+        st.timings_s[2] = t3 - t2
+        if mode == Mode.STIFFNESS:
+            self._stiffness_cycle(st)
+            st.timings_s[3:7] = 0.0
+            st.timings_s[6] = clock() - t3
+            return
+        # 4. qp at the commanded pose
+        c = self.crane
+        sstate = kernels.tension_state(self.pose_cmd, c.base_points, c.platform_points,
+                                       c.gravity, self.masses, self.coms, self.extra,
+                                       self.w_mat, self.lengths_cmd, self.tensions_cmd,
+                                       self.j_t, self.ws_state)
+        kernels.plane_rows(self.pose_cmd, c.platform_points, self.plane_n, self.plane_d,
+                           self.attach_r, self.plane_dist)
+        self._clearance(mode)
+        lim = self.lim
+        s = self.settings
+        q = self.qp
+        fill_qp(q.h, q.g, q.c, q.l, q.u, q.lb, q.ub, self.w_mat, self.tensions_cmd, self.j_t,
+                self.attach_r, self.plane_n, self.plane_dist, self.xi_des, self.xi_prev,
+                self.lspeed_prev, self.clear_grad, self.clear_d, self.n_clear, self.weights,
+                s.qp.smoothness, s.qp.slack, s.qp.regularisation, s.qp.damper_gain, dt,
+                self.t_lo, self.t_hi, lim.cable_speed_m_s, lim.cable_accel_m_s2,
+                c.safety.min_plane_distance_m, self._clearance_target(mode),
+                lim.platform_speed_m_s, lim.platform_angular_speed_rad_s)
+        ok = sstate == kernels.STATE_OK and q.solve() == STATUS_OK
+        st.qp_ok = ok
+        if ok:
+            self.xi[:] = q.x[:6]
+        else:
+            self.xi[:] = 0.0
+        t4 = clock()
+        st.timings_s[3] = t4 - t3
+        # 5. exact check of the next commanded pose
+        frac = kernels.check_step(self.pose_cmd, self.xi, dt, c.base_points, c.platform_points,
+                                  c.gravity, self.masses, self.coms, self.extra,
+                                  c.cables.t_min_n, c.cables.t_max_n, self.plane_n,
+                                  self.plane_d, c.safety.min_plane_distance_m,
+                                  s.max_halvings, self.pose_next, self.tensions_next,
+                                  self.ws_check)
+        st.step_fraction = frac
+        self.xi *= frac
+        self.pose_cmd[:] = self.pose_next
+        np.dot(self.xi, self.w_mat, out=self.lspeed_cmd)  # (Wᵀ ξ)ᵀ = ξᵀ W
+        self.lspeed_cmd *= -1.0
+        self.lspeed_prev[:] = self.lspeed_cmd
+        self.xi_prev[:] = self.xi
+        if frac > 0.0:
+            st.min_margin_n, st.limiting_cable = kernels.tension_margin(
+                self.tensions_next, c.cables.t_min_n, c.cables.t_max_n)
+        st.active = q.active_groups() if ok else 0
+        if frac < 1.0:
+            st.active |= 1 << 6
+        t5 = clock()
+        st.timings_s[4] = t5 - t4
+        # 6. shape
+        self.crane.cable_lengths_into(self.pose_cmd, self.lengths_next)
+        if self.profiles.update(self.lengths_next, self.lspeed_cmd) == PROFILE_ERROR:
+            self._fault("profile generator rejected its input")
+            self._output_halt()
+            return
+        t6 = clock()
+        st.timings_s[5] = t6 - t5
+        # 7. output
+        self._output()
+        st.timings_s[6] = clock() - t6
+
+    # -- decide helpers ------------------------------------------------------------
+    def _desired_twist(self, mode: Mode, fz: float) -> None:
+        s = self.settings
+        lim = self.lim
+        ms = self.mode
+        if mode == Mode.HOME:
+            # proportional move to home, capped by the rate-scaled speed limits
+            err_p = self.crane.home[:3, 3] - self.pose_cmd[:3, 3]
+            err_r = log_so3(self.crane.home[:3, :3] @ self.pose_cmd[:3, :3].T)
+            dp = float(np.linalg.norm(err_p))
+            dr = float(np.linalg.norm(err_r))
+            if dp < 1e-3 and dr < 1e-3:
+                before = ms.mode
+                ms.mode = Mode.RATE
+                ms.events.append((self.status.t_s, "home reached -> rate"))
+                self._on_mode_change(before)
+                self.xi_des[:] = 0.0
+                return
+            rate = max(ms.rate, 0.2)
+            v = min(s.home_gain_1_s * dp, rate * lim.platform_speed_m_s)
+            w = min(s.home_gain_1_s * dr, rate * lim.platform_angular_speed_rad_s)
+            self.xi_des[:3] = err_p * (v / dp) if dp > 0 else 0.0
+            self.xi_des[3:] = err_r * (w / dr) if dr > 0 else 0.0
+            return
+        if ms.translate_only:
+            self.axes[3:] = 0.0
+            if ms.translate_axis < 0:
+                k = int(np.argmax(np.abs(self.axes[:3])))
+                if abs(self.axes[k]) > 0.05:
+                    ms.translate_axis = k
+            for i in range(3):
+                if i != ms.translate_axis:
+                    self.axes[i] = 0.0
+        if ms.frame in (FRAME_TOOL, FRAME_BASE_ALIGNED) and ms.tool:
+            self.tool_pose[:] = self.crane.tools[ms.tool]
+        operator_twist(self.axes, ms.rate, lim.platform_speed_m_s,
+                       lim.platform_angular_speed_rad_s, ms.frame, self.pose_cmd,
+                       self.tool_pose, self.xi_des)
+        if mode == Mode.FORCE:
+            # admittance along platform Z: the operator keeps the other five axes
+            rot = self.pose_cmd[:3, :3]
+            z = rot[:, 2]
+            v_adm = s.force_gain_m_s_per_n * (s.force_setpoint_n - fz)
+            v_adm = max(-s.force_speed_m_s, min(s.force_speed_m_s, v_adm))
+            along = float(self.xi_des[:3] @ z)
+            self.xi_des[:3] += (v_adm - along) * z
+
+    def _clearance_target(self, mode: Mode) -> float:
+        s = self.settings
+        return s.force_clearance_m if mode == Mode.FORCE else s.clearance_m
+
+    def _clearance(self, mode: Mode) -> None:
+        if not self.crane.obstacles:
+            self.n_clear = 0
+            return
+        if self.cycle % self.settings.clearance_every == 0:
+            self.n_clear = self.clearance.close_pairs(self.pose_cmd, self.clear_grad, self.clear_d)
+        elif self.n_clear:
+            # predict the distances from their gradients along the last step
+            self.clear_d[: self.n_clear] += self.dt * (self.clear_grad[: self.n_clear] @ self.xi)
+
+    # -- outputs -----------------------------------------------------------------
+    def _output(self) -> None:
+        prof = self.profiles
+        dev = self.devices
+        out = self.settings.output
+        if out == "position":
+            self._setpoint_counts(prof.position)
+            np.multiply(np.abs(self.cpm), self.lim.cable_speed_m_s * 1.5, out=self.v_counts)
+            np.multiply(np.abs(self.cpm), self.lim.cable_accel_m_s2 * 8.0, out=self.a_counts)
+            dev.drives.command_position(self.setpoint_counts, self.v_counts, self.a_counts)
+        elif out == "velocity":
+            np.multiply(prof.velocity, self.cpm, out=self.v_counts)
+            np.multiply(np.abs(self.cpm), self.lim.cable_accel_m_s2 * 8.0, out=self.a_counts)
+            dev.drives.command_velocity_profile(self.v_counts, self.a_counts)
+        else:
+            self._torque_output(prof.position, prof.velocity, prof.acceleration)
+
+    def _setpoint_counts(self, lengths: FloatArray) -> None:
+        kernels.setpoint_counts(lengths, self.home_lengths, self.cpm, self.bits,
+                                self.setpoint_counts)
+
+    def _torque_output(self, l_sp: FloatArray, v_sp: FloatArray, a_sp: FloatArray) -> None:
+        """Tcomp at the set-point pose plus a cable-space PD on the set-points."""
+        c = self.crane
+        kernels.tension_state(self.pose_cmd, c.base_points, c.platform_points, c.gravity,
+                              self.masses, self.coms, self.extra, self.w_mat, self.lengths_cmd,
+                              self.tens_des, self.j_t, self.ws_state)
+        # PD in cable space: a longer cable than the set-point needs more haul-in tension
+        k_p = c.cables.ea_n / float(self.home_lengths.mean())
+        d_p = 2.0 * 0.7 * math.sqrt(k_p * self.crane.total_mass(self.payload_mass) / 6.0)
+        self.tens_des += k_p * (self.lengths_meas - l_sp) + d_p * (self.lspeed_meas - v_sp)
+        compensation_torques(self.tens_des, v_sp, a_sp, self.w_radius, self.w_ratio,
+                             self.w_inertia, self.coulomb, self.viscous, OMEGA_EPS_RAD_S,
+                             self.w_limit, self.torques)
+        assert self.devices.torque is not None
+        self.devices.torque.write_torques(self.torques)
+
+    def _stiffness_cycle(self, st: StepStatus) -> None:
+        """Cartesian spring-damper about the reference pose, through a tension QP (D/A path)."""
+        c = self.crane
+        s = self.settings
+        dt = self.dt
+        # the operator moves the reference (rate control of the spring's anchor)
+        kernels.check_step(self.pose_ref, self.xi_des, dt, c.base_points, c.platform_points,
+                           c.gravity, self.masses, self.coms, self.extra, c.cables.t_min_n,
+                           c.cables.t_max_n, self.plane_n, self.plane_d,
+                           c.safety.min_plane_distance_m, s.max_halvings, self.pose_next,
+                           self.tensions_next, self.ws_check)
+        self.pose_ref[:] = self.pose_next
+        # twist estimate from the measured cable speeds: ξ = −W⁻ᵀ L̇
+        kernels.tension_state(self.pose_est, c.base_points, c.platform_points, c.gravity,
+                              self.masses, self.coms, self.extra, self.w_mat, self.lengths_cmd,
+                              self.tensions_cmd, self.j_t, self.ws_state)
+        try:
+            self.twist_est[:] = np.linalg.solve(self.w_mat.T, -self.lspeed_meas)
+        except np.linalg.LinAlgError:
+            self.twist_est[:] = 0.0
+        e_p = self.pose_ref[:3, 3] - self.pose_est[:3, 3]
+        e_r = log_so3(self.pose_ref[:3, :3] @ self.pose_est[:3, :3].T)
+        m = c.total_mass(self.payload_mass)
+        kt, kr = s.stiffness_n_m, s.stiffness_nm_rad
+        dtr = 2.0 * s.damping_ratio * math.sqrt(kt * m)
+        drr = 2.0 * s.damping_ratio * math.sqrt(kr * max(m, 1.0))
+        w_ctrl = np.concatenate([kt * e_p - dtr * self.twist_est[:3],
+                                 kr * e_r - drr * self.twist_est[3:]])
+        # cables must supply W t = −w_gravity + w_ctrl
+        w_des = w_ctrl + self.w_mat @ self.tensions_cmd  # tensions_cmd balance gravity
+        self._solve_tensions(w_des)
+        np.minimum(self.tens_des, c.cables.t_max_n, out=self.tens_des)
+        self.lspeed_cmd[:] = 0.0
+        compensation_torques(self.tens_des, self.lspeed_meas, self.lspeed_cmd, self.w_radius,
+                             self.w_ratio, self.w_inertia, self.coulomb, self.viscous,
+                             OMEGA_EPS_RAD_S, self.w_limit, self.torques)
+        if self.devices.torque is None:
+            self._fault("stiffness mode needs a torque output")
+            self._output_halt()
+            return
+        self.devices.torque.write_torques(self.torques)
+        st.step_fraction = 1.0
+        st.active = 0
+        m_lo = self.tens_des - c.cables.t_min_n
+        k = int(np.argmin(m_lo))
+        st.min_margin_n = float(m_lo[k])
+        st.limiting_cable = k
+
+    def _solve_tensions(self, w_des: FloatArray) -> None:
+        """``min ‖W t − w_des‖²`` with ``t_min + margin ≤ t ≤ t_max − margin`` (a small QP)."""
+        if self._tension_qp is None:
+            self._tension_qp = DaqpSolver()
+            self._tq_lb = np.full(6, self.t_lo)
+            self._tq_ub = np.full(6, self.t_hi)
+            self._tq_c = np.zeros((0, 6))
+            self._tension_qp.setup(np.eye(6), np.zeros(6), self._tq_c, self._tq_lb, self._tq_ub)
+        h = self.w_mat.T @ self.w_mat + 1e-9 * np.eye(6)
+        g = -(self.w_mat.T @ w_des)
+        if self._tension_qp.solve(h, g, self._tq_c, self._tq_lb, self._tq_ub) == STATUS_OK:
+            self.tens_des[:] = self._tension_qp.x
+        else:
+            np.clip(np.linalg.solve(self.w_mat, w_des), self.t_lo, self.t_hi, out=self.tens_des)
+
+    def _idle_outputs(self, st: StepStatus) -> None:
+        st.step_fraction = 0.0
+        st.active = 0
+        self.xi[:] = 0.0
+        self.xi_prev[:] = 0.0
+        self.lspeed_prev[:] = 0.0
+        # keep the commanded pose on the estimate so servo-on starts where the platform is
+        self.pose_cmd[:] = self.pose_est
+        self.pose_ref[:] = self.pose_est
+        self.profiles.reset(self.lengths_meas)
+
+    def _output_halt(self) -> None:
+        try:
+            self.devices.drives.halt_all()
+        except Exception:
+            pass
+        self.halted = True
+
+    # -- modes and faults -----------------------------------------------------------
+    def _fault(self, reason: str) -> None:
+        self.mode.fault(reason, self.status.t_s)
+        self._output_halt()
+
+    def _on_mode_change(self, before: Mode) -> None:
+        now = self.mode.mode
+        d = self.devices.drives
+        if now == before:
+            return
+        if now in (Mode.RATE, Mode.FORCE, Mode.HOME, Mode.STIFFNESS) and before in (
+            Mode.OFF, Mode.FAULT, Mode.STOPPED
+        ):
+            self.pose_cmd[:] = self.pose_est
+            self.pose_ref[:] = self.pose_est
+            self.profiles.reset(self.lengths_meas)
+            self.xi_prev[:] = 0.0
+            self.lspeed_prev[:] = 0.0
+            d.reset_faults()
+            d.enable()
+            self.halted = False
+        if now == Mode.STIFFNESS:
+            self.pose_ref[:] = self.pose_cmd
+            d.select_torque_path()
+        elif before == Mode.STIFFNESS and now in (Mode.RATE, Mode.FORCE, Mode.HOME):
+            # back to set-point control from where the platform is
+            self.pose_cmd[:] = self.pose_est
+            self.profiles.reset(self.lengths_meas)
+            self.xi_prev[:] = 0.0
+            self.lspeed_prev[:] = 0.0
+        if self.settings.output == "torque" and now in (Mode.RATE, Mode.FORCE, Mode.HOME):
+            d.select_torque_path()
+        if now in (Mode.OFF, Mode.STOPPED):
+            try:
+                d.halt_all()
+            finally:
+                d.disable()
+
+
+def _signed(raw: NDArray[np.int64], bits: int) -> NDArray[np.int64]:
+    """Raw counter values as signed counts (the home pose is count 0)."""
+    if bits >= 64:
+        return raw.copy()
+    half = 1 << (bits - 1)
+    return np.where(raw >= half, raw - (1 << bits), raw).astype(np.int64)
+
+
+__all__ = ["INF", "STAGES", "Controller", "Devices", "StepStatus"]

@@ -1,0 +1,115 @@
+"""Controller settings: what the hardware profile and the operator may tune.
+
+Built from a hardware profile's ``[control]`` and related sections
+(:func:`robocrane.control.controller.Controller.from_profiles`) or directly;
+validated once in :meth:`ControllerSettings.validate`, before the loop.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from robocrane.control.modes import DEFAULT_BUTTONS, valid_command
+from robocrane.control.qp import QPWeights
+from robocrane.errors import RobocraneError
+
+OutputMode = Literal["position", "velocity", "torque"]
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """Everything the cycle needs besides the model and the devices.
+
+    Attributes:
+        period_s: control period dt [s] (DESIGN default 1 ms).
+        output: how set-points reach the drives in rate/force/home modes:
+            ``position`` (trapezoid-profile position, the seed's servo boards),
+            ``velocity`` (velocity profiling) or ``torque`` (the D/A path with
+            gravity-friction compensation and a joint-space PD on the set-points).
+        operator_timeout_s: input older than this is treated as zero (stale).
+        buttons: joystick button number → command name (the seed's map by default).
+        rate: initial throttle cp in [0, 1]; ``rate_step`` its increment.
+        qp: QP weights and the limit damper gain.
+        force_setpoint_n: contact force the force mode regulates to [N].
+        force_gain_m_s_per_n: admittance gain: platform-Z speed per newton of force error.
+        force_speed_m_s: cap on the admittance speed [m/s].
+        stiffness_n_m, stiffness_nm_rad: Cartesian stiffness of the stiffness mode
+            (translation, rotation; diagonal in the base frame).
+        damping_ratio: of the stiffness mode's Cartesian damper.
+        home_gain_1_s: proportional gain of the home move (speed per metre / radian).
+        encoder_jump_m: a cable-length change larger than this in one cycle is an
+            encoder fault [m].
+        force_range_n: a contact-force reading outside ``(−range, range)`` is a
+            sensor fault [N].
+        tension_alarm_n: a load-cell or estimated tension beyond the limits by
+            more than this stops motion toward it [N].
+        fk_max_residual_m: forward kinematics residual above this is a fault [m].
+        clearance_every: recompute obstacle distances every this many cycles
+            (in between they are predicted from their gradients).
+        clearance_m: clearance the QP keeps from obstacles [m]; in force mode the
+            force-sensor plate may touch (the clearance of the platform body
+            itself is then ``force_clearance_m``).
+        friction_coulomb_nm, friction_viscous_nm_s: per-winch friction used for
+            compensation (the hardware profile's calibration; model values when None).
+        max_halvings: step halvings the exact check tries before holding still.
+    """
+
+    period_s: float = 0.001
+    output: OutputMode = "position"
+    operator_timeout_s: float = 0.25
+    buttons: dict[int, str] = field(default_factory=lambda: dict(DEFAULT_BUTTONS))
+    rate: float = 0.5
+    rate_step: float = 0.1
+    qp: QPWeights = field(default_factory=QPWeights)
+    force_setpoint_n: float = 200.0
+    force_gain_m_s_per_n: float = 2e-4
+    force_speed_m_s: float = 0.03
+    stiffness_n_m: float = 2.0e4
+    stiffness_nm_rad: float = 2.0e4
+    damping_ratio: float = 0.7
+    home_gain_1_s: float = 1.0
+    encoder_jump_m: float = 0.05
+    force_range_n: float = 1.0e5
+    tension_alarm_n: float = 0.0
+    fk_max_residual_m: float = 1e-6
+    clearance_every: int = 10
+    clearance_m: float = 0.05
+    force_clearance_m: float = -0.05
+    friction_coulomb_nm: tuple[float, ...] | None = None
+    friction_viscous_nm_s: tuple[float, ...] | None = None
+    max_halvings: int = 8
+
+    def validate(self) -> None:
+        """Raise :class:`RobocraneError` naming the first bad setting."""
+        def bad(name: str, why: str) -> RobocraneError:
+            return RobocraneError(f"controller setting {name}: {why}")
+
+        for name in ("period_s", "operator_timeout_s", "force_gain_m_s_per_n",
+                     "force_speed_m_s", "stiffness_n_m", "stiffness_nm_rad", "home_gain_1_s",
+                     "encoder_jump_m", "force_range_n", "fk_max_residual_m", "rate_step"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise bad(name, f"must be a positive number, got {v!r}")
+        if self.output not in ("position", "velocity", "torque"):
+            raise bad("output", f"must be position, velocity or torque, got {self.output!r}")
+        if not 0.0 <= self.rate <= 1.0:
+            raise bad("rate", f"must be within [0, 1], got {self.rate}")
+        if self.period_s > 0.1:
+            raise bad("period_s", f"{self.period_s} s is too slow for rate control (<= 0.1 s)")
+        for k, v in self.buttons.items():
+            if not (isinstance(k, int) and 1 <= k <= 32) or not valid_command(v):
+                raise bad("buttons", f"button {k!r} -> {v!r} is not a valid mapping")
+        if not 0.0 < self.qp.damper_gain <= 1.0:
+            raise bad("qp.damper_gain", f"must be in (0, 1], got {self.qp.damper_gain}")
+        if min(self.qp.tracking) < 0 or self.qp.smoothness < 0 or self.qp.slack <= 0:
+            raise bad("qp", "weights must not be negative (slack weight positive)")
+        if self.clearance_every < 1 or self.max_halvings < 0:
+            raise bad("clearance_every", "must be at least 1 (and max_halvings >= 0)")
+        for name in ("friction_coulomb_nm", "friction_viscous_nm_s"):
+            v = getattr(self, name)
+            if v is not None and (len(v) != 6 or not np.all(np.isfinite(v)) or min(v) < 0):
+                raise bad(name, "must be 6 finite, non-negative numbers")
