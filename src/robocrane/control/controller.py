@@ -47,7 +47,14 @@ from robocrane.control.modes import MODE_NAMES, Mode, ModeState
 from robocrane.control.profiles import PROFILE_ERROR, WinchProfiles
 from robocrane.control.qp import GROUPS, MAX_CLEARANCE_ROWS, TwistQP, fill_qp
 from robocrane.control.settings import ControllerSettings
-from robocrane.control.solvers import INF, STATUS_OK, DaqpSolver, SolverProfile, make_solver
+from robocrane.control.solvers import (
+    INF,
+    STATUS_OK,
+    DaqpSolver,
+    QPSolver,
+    SolverProfile,
+    make_solver,
+)
 from robocrane.crane import Crane
 from robocrane.devices.interfaces import (
     AnalogInputs,
@@ -146,7 +153,8 @@ class Controller:
             that do not match (checked before the loop, never inside it).
     """
 
-    def __init__(self, crane: Crane, devices: Devices, solver: SolverProfile | str = "daqp",
+    def __init__(self, crane: Crane, devices: Devices,
+                 solver: SolverProfile | str | QPSolver = "daqp",
                  settings: ControllerSettings | None = None, payload_mass: float = 0.0,
                  payload_com: tuple[float, float, float] | FloatArray = (0.0, 0.0, 0.0)) -> None:
         self.crane = crane
@@ -176,7 +184,9 @@ class Controller:
         self.tools = tuple(sorted(crane.tools))
         self.mode = ModeState(rate=s.rate, rate_step=s.rate_step,
                               tool=self.tools[0] if self.tools else "")
-        self.qp = TwistQP(make_solver(solver))
+        self.qp = TwistQP(solver if hasattr(solver, "solve") else
+                          make_solver(solver))  # type: ignore[arg-type]
+        self.qp_log: list[tuple[FloatArray, ...]] | None = None
         self.weights = np.array(s.qp.tracking, dtype=np.float64)
         self.profiles = WinchProfiles(crane, self.dt)
         payload_half = None
@@ -244,6 +254,8 @@ class Controller:
         self.tool_pose = np.eye(4)
         self.e6 = z6()
         self._tension_qp: DaqpSolver | None = None
+        self.tau_int = np.zeros(6)
+        self.auto_twist: FloatArray | None = None
 
     # -- lifecycle ---------------------------------------------------------------
     def start(self) -> None:
@@ -386,6 +398,9 @@ class Controller:
                 self.t_lo, self.t_hi, lim.cable_speed_m_s, lim.cable_accel_m_s2,
                 c.safety.min_plane_distance_m, self._clearance_target(mode),
                 lim.platform_speed_m_s, lim.platform_angular_speed_rad_s)
+        if self.qp_log is not None:  # recording for the solver comparison (off by default)
+            self.qp_log.append((q.h.copy(), q.g.copy(), q.c.copy(), q.lower.copy(),
+                                q.upper.copy()))
         ok = sstate == kernels.STATE_OK and q.solve() == STATUS_OK
         st.qp_ok = ok
         if ok:
@@ -451,6 +466,9 @@ class Controller:
             w = min(s.home_gain_1_s * dr, rate * lim.platform_angular_speed_rad_s)
             self.xi_des[:3] = err_p * (v / dp) if dp > 0 else 0.0
             self.xi_des[3:] = err_r * (w / dr) if dr > 0 else 0.0
+            return
+        if self.auto_twist is not None:  # an automatic procedure drives (e.g. identification)
+            self.xi_des[:] = self.auto_twist
             return
         if ms.translate_only:
             self.axes[3:] = 0.0
@@ -519,7 +537,12 @@ class Controller:
         # PD in cable space: a longer cable than the set-point needs more haul-in tension
         k_p = c.cables.ea_n / float(self.home_lengths.mean())
         d_p = 2.0 * 0.7 * math.sqrt(k_p * self.crane.total_mass(self.payload_mass) / 6.0)
-        self.tens_des += k_p * (self.lengths_meas - l_sp) + d_p * (self.lspeed_meas - v_sp)
+        err = self.e6
+        np.subtract(self.lengths_meas, l_sp, out=err)
+        ki = self.settings.torque_integral_1_s
+        if ki > 0.0:
+            self.tau_int += (ki * self.dt) * err
+        self.tens_des += k_p * (err + self.tau_int) + d_p * (self.lspeed_meas - v_sp)
         compensation_torques(self.tens_des, v_sp, a_sp, self.w_radius, self.w_ratio,
                              self.w_inertia, self.coulomb, self.viscous, OMEGA_EPS_RAD_S,
                              self.w_limit, self.torques)
@@ -625,6 +648,7 @@ class Controller:
             self.profiles.reset(self.lengths_meas)
             self.xi_prev[:] = 0.0
             self.lspeed_prev[:] = 0.0
+            self.tau_int[:] = 0.0
             d.reset_faults()
             d.enable()
             self.halted = False

@@ -56,6 +56,8 @@ class ControllerSettings:
         friction_coulomb_nm, friction_viscous_nm_s: per-winch friction used for
             compensation (the hardware profile's calibration; model values when None).
         max_halvings: step halvings the exact check tries before holding still.
+        torque_integral_1_s: integral gain of the torque output's cable-space PD
+            (0 = PD only; the friction experiment turns it on).
     """
 
     period_s: float = 0.001
@@ -82,6 +84,7 @@ class ControllerSettings:
     friction_coulomb_nm: tuple[float, ...] | None = None
     friction_viscous_nm_s: tuple[float, ...] | None = None
     max_halvings: int = 8
+    torque_integral_1_s: float = 0.0
 
     def validate(self) -> None:
         """Raise :class:`RobocraneError` naming the first bad setting."""

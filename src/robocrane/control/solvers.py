@@ -257,6 +257,44 @@ class OsqpSolver:
         return STATUS_OK
 
 
+class RebuildSolver:
+    """``qpsolvers.solve_qp`` called afresh every cycle (no persistence): the baseline.
+
+    This is what a straightforward implementation does; with OSQP it rebuilds
+    the problem (a sparse factorisation) on every call.
+    """
+
+    def __init__(self, solver: str = "osqp", settings: dict[str, Any] | None = None) -> None:
+        self.name = f"qpsolvers:{solver} (rebuilt per call)"
+        self._solver = solver
+        self._settings = dict(settings or {})
+        self.x = np.zeros(0)
+        self.iterations = 0
+        self.solve_time_s = 0.0
+
+    def setup(self, h: FloatArray, g: FloatArray, c: FloatArray, lower: FloatArray,
+              upper: FloatArray) -> None:
+        self.x = np.zeros(h.shape[0])
+
+    def solve(self, h: FloatArray, g: FloatArray, c: FloatArray, lower: FloatArray,
+              upper: FloatArray) -> int:
+        import qpsolvers
+
+        n = h.shape[0]
+        lo, hi = lower[n:], upper[n:]
+        fin_hi, fin_lo = hi < INF, lo > -INF
+        big_g = np.vstack([c[fin_hi], -c[fin_lo]])
+        big_h = np.concatenate([hi[fin_hi], -lo[fin_lo]])
+        t0 = time.perf_counter()
+        x = qpsolvers.solve_qp(h, g, big_g, big_h, lb=lower[:n], ub=np.minimum(upper[:n], 1e9),
+                               solver=self._solver, **self._settings)
+        self.solve_time_s = time.perf_counter() - t0
+        if x is None or not np.all(np.isfinite(x)):
+            return STATUS_FAILED
+        self.x[:] = x
+        return STATUS_OK
+
+
 def make_solver(profile: SolverProfile | str | Path) -> QPSolver:
     """A fresh persistent solver for a profile (or a profile file/name)."""
     prof = profile if isinstance(profile, SolverProfile) else load_solver_profile(profile)

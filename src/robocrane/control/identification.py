@@ -1,0 +1,184 @@
+"""The automatic friction experiment (the seed: "the controller can be programmed to
+perform this experiment without the assistance of the operator").
+
+Procedure (:func:`run_friction_experiment`):
+
+1. the controller takes the platform in torque control (the D/A path) with
+   gravity compensation only (friction compensation off) and an integral term
+   on each cable's set-point error;
+2. it moves the platform along a safe path — straight up and down along the
+   base Z axis through the current pose, which changes all six cables at
+   once and keeps the attitude — at several constant speeds, every move
+   checked by the QP and the exact tension check like any operator command;
+3. on the constant-speed part of each move it averages, per winch, the haul-in
+   motor speed ``ω = −N·L̇/r`` and the friction torque
+   ``τ_f = τ_applied − (r/N)·t_statics(pose) − J·ω̇`` (the torque the controller
+   applied minus what the statics say gravity needs);
+4. it fits ``τ_f = τ_c·σ(ω) + b·ω`` per winch (:func:`~robocrane.control.compensation.fit_friction`)
+   and can write the result into the hardware profile's ``[calibration]``
+   (:func:`write_calibration`).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from robocrane.control import kernels
+from robocrane.control.compensation import fit_friction
+from robocrane.control.controller import Controller
+from robocrane.control.modes import Mode
+from robocrane.errors import RobocraneError
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class FrictionResult:
+    """Identified friction per winch, at the motor shaft.
+
+    Attributes:
+        coulomb_nm, viscous_nm_s: the fit (6,) each.
+        rms_nm: fit residual per winch.
+        speeds_rad_s, torques_nm: the averaged samples ``(K, 6)`` the fit used.
+    """
+
+    coulomb_nm: FloatArray
+    viscous_nm_s: FloatArray
+    rms_nm: FloatArray
+    speeds_rad_s: FloatArray
+    torques_nm: FloatArray
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"coulomb_nm": self.coulomb_nm.tolist(), "viscous_nm_s": self.viscous_nm_s.tolist(),
+                "rms_nm": self.rms_nm.tolist()}
+
+
+def run_friction_experiment(
+    ctl: Controller,
+    speeds_m_s: tuple[float, ...] = (0.02, 0.04, 0.06, 0.08),
+    travel_m: float = 0.08,
+    settle_s: float = 0.6,
+    integral_gain: float = 40.0,
+) -> FrictionResult:
+    """Run the experiment on a started controller whose devices include a torque output.
+
+    Args:
+        ctl: the controller (its mode must be off; it is left off afterwards).
+        speeds_m_s: platform speeds along base Z; each is run down and up.
+        travel_m: length of each move [m] (the platform returns to its start).
+        settle_s: part of each move discarded before averaging (acceleration,
+            integrator settling) [s].
+        integral_gain: integral gain on the cable set-point error [1/s] of the
+            cable-space PD (the integrator is what learns the friction).
+
+    Raises:
+        RobocraneError: no torque output, a fault during the experiment, or too
+            few samples for a fit.
+    """
+    if ctl.devices.torque is None:
+        raise RobocraneError("the friction experiment needs a torque output (D/A path)")
+    if ctl.mode.mode != Mode.OFF:
+        raise RobocraneError("start the friction experiment with the servo off")
+    saved = ctl.settings, ctl.coulomb.copy(), ctl.viscous.copy()
+    ctl.settings = replace(ctl.settings, output="torque", torque_integral_1_s=integral_gain)
+    ctl.coulomb[:] = 0.0
+    ctl.viscous[:] = 0.0
+    dt = ctl.dt
+    clock = ctl.devices.clock
+    crane = ctl.crane
+    w = crane.winches
+    assert w is not None
+    k_motor = np.asarray(w.gear_ratio) / np.asarray(w.drum_radius_m)  # motor rad per m
+    samples_w: list[FloatArray] = []
+    samples_t: list[FloatArray] = []
+    tens = np.empty(6)
+    wmat, lengths, jac = np.empty((6, 6)), np.empty(6), np.empty((6, 6))
+    ws = np.empty(150)
+    try:
+        ctl.command("servo")
+        _run(ctl, clock, 0.5, None)
+        for v in speeds_m_s:
+            for direction in (1.0, -1.0):
+                twist = np.array([0.0, 0.0, direction * v, 0.0, 0.0, 0.0])
+                duration = travel_m / v
+                n = round(duration / dt)
+                skip = round(settle_s / dt)
+                if n - skip < 20:
+                    raise RobocraneError(f"speed {v} m/s: the move is too short to average; "
+                                         "lower the speed or raise travel_m")
+                acc_w = np.zeros(6)
+                acc_t = np.zeros(6)
+                count = 0
+                ctl.auto_twist = twist
+                for i in range(n):
+                    st = ctl.step()
+                    if st.mode == Mode.FAULT:
+                        raise RobocraneError(f"friction experiment stopped: {st.fault}")
+                    if i >= skip:
+                        kernels.tension_state(ctl.pose_est, crane.base_points,
+                                              crane.platform_points, crane.gravity, ctl.masses,
+                                              ctl.coms, ctl.extra, wmat, lengths, tens, jac, ws)
+                        omega = -k_motor * ctl.lspeed_meas
+                        acc_w += omega
+                        acc_t += ctl.torques - tens / k_motor
+                        count += 1
+                    clock.sleep_until(clock.now() + dt)
+                ctl.auto_twist = None
+                _run(ctl, clock, 0.4, None)
+                samples_w.append(acc_w / count)
+                samples_t.append(acc_t / count)
+        ctl.command("servo-off")
+    finally:
+        ctl.auto_twist = None
+        ctl.settings, c0, v0 = saved
+        ctl.coulomb[:] = c0
+        ctl.viscous[:] = v0
+    om = np.array(samples_w)
+    tq = np.array(samples_t)
+    coulomb, viscous, rms = fit_friction(om, tq)
+    return FrictionResult(coulomb, viscous, rms, om, tq)
+
+
+def _run(ctl: Controller, clock: Any, seconds: float, twist: FloatArray | None) -> None:
+    ctl.auto_twist = twist
+    for _ in range(round(seconds / ctl.dt)):
+        st = ctl.step()
+        if st.mode == Mode.FAULT:
+            raise RobocraneError(f"friction experiment stopped: {st.fault}")
+        clock.sleep_until(clock.now() + ctl.dt)
+
+
+def write_calibration(profile_path: str | Path, result: FrictionResult, note: str = "") -> None:
+    """Write (or replace) the ``[calibration]`` table of a hardware-profile file.
+
+    The rest of the file is kept as it is; the new table is validated by
+    loading the profile again.
+    """
+    from robocrane.hwprofile import load_hw_profile
+
+    p = Path(profile_path)
+    text = p.read_text()
+    fmt = lambda a: "[" + ", ".join(f"{x:.6g}" for x in a) + "]"  # noqa: E731
+    table = (
+        "[calibration]\n"
+        "# identified by the automatic friction experiment (robocrane.control.identification)\n"
+        f"coulomb_nm = {fmt(result.coulomb_nm)}\n"
+        f"viscous_nm_s = {fmt(result.viscous_nm_s)}\n"
+        f'note = "{note or "friction experiment"}"\n'
+    )
+    pattern = re.compile(r"^\[calibration\]\n(?:(?!^\[).*\n?)*", re.MULTILINE)
+    if pattern.search(text):
+        text = pattern.sub(table + "\n", text, count=1)
+    else:
+        text = text.rstrip("\n") + "\n\n" + table
+    if not all(math.isfinite(x) for x in (*result.coulomb_nm, *result.viscous_nm_s)):
+        raise RobocraneError("refusing to write a non-finite friction calibration")
+    p.write_text(text)
+    load_hw_profile(p)  # validate what was written
