@@ -194,7 +194,7 @@ def _cmd_tensions(args: argparse.Namespace) -> int:
 def _cmd_demo(args: argparse.Namespace) -> int:
     from robocrane.demo import run_demo
 
-    return run_demo(args.model, args.out, json_output=args.json)
+    return run_demo(args.model, args.out, json_output=args.json, kind=args.kind)
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -245,6 +245,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp = verb("demo", _cmd_demo, "run the demonstration job on a crane model")
     sp.add_argument("--model", default="nist-large")
     sp.add_argument("--out", default="out/demo", help="directory for the plot and data")
+    sp.add_argument("--kind", choices=("teleop", "kinematics"), default="teleop",
+                    help="teleop: simulated teleoperation (default); kinematics: IK/FK/tensions")
 
     sp = verb("bench", _cmd_bench, "run the benchmark suite (medians, p99, ratios)")
     sp.add_argument("suite", nargs="*", default=[], help="suites to run (default: all)")

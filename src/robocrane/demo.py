@@ -1,6 +1,14 @@
-"""The demonstration job (``robocrane demo``, the README's main command).
+"""The demonstration jobs (``robocrane demo``, the README's main command).
 
-Walks the platform of a crane model along a closed path through its
+``teleop`` (the default): a scripted teleoperation of the simulated large
+crane — moves in the base, platform and tool frames, a force-controlled
+touch-down on the work table, a lift-off and a stop — run by the real
+controller on the MuJoCo plant (:func:`robocrane.simulate`); it prints a
+summary and writes ``teleop.png`` (commanded and measured cable lengths,
+tensions against their limits, the platform's position, the contact force)
+and ``teleop.json``.
+
+``kinematics``: walks the platform of a crane model along a closed path through its
 workspace — a lap around the home pose with a lift and a tilt — carrying a
 payload, and at every point computes inverse kinematics (cable lengths),
 forward kinematics back from those lengths (warm-started from the previous
@@ -131,8 +139,10 @@ def _plot(crane: Crane, res: dict[str, Any], path: Path) -> None:
 
 
 def run_demo(model: str, out: str | Path, *, json_output: bool = False,
-             payload_mass: float | None = None) -> int:
-    """Run the demo on ``model`` and write its outputs into ``out``; returns an exit status."""
+             payload_mass: float | None = None, kind: str = "teleop") -> int:
+    """Run a demo on ``model`` and write its outputs into ``out``; returns an exit status."""
+    if kind == "teleop":
+        return run_teleop_demo(model, out, json_output=json_output)
     crane = load_crane(model)
     mass = 0.5 * crane.payload.max_mass_kg if payload_mass is None else payload_mass
     res = compute_demo(crane, mass)
@@ -159,3 +169,120 @@ def run_demo(model: str, out: str | Path, *, json_output: bool = False,
         )
         print(f"plot: {png}\ndata: {out_dir / 'demo.json'}")
     return 0 if summary["all_feasible"] else 1
+
+
+#: the teleoperation script: (t [s], kind, value), see robocrane.control.simulate
+TELEOP_START = (0.6, -0.3, 4.6, 0.0, 0.0, 0.0)
+TELEOP_SCRIPT: list[tuple[float, str, object]] = [
+    (0.0, "button", "servo"),
+    (0.0, "button", 3), (0.1, "button", 3), (0.2, "button", 3),  # rate up to 0.8
+    (0.5, "input", [-0.8, 0.0, 0.0, 0.0, 0.0, 0.0]),           # base frame: along -X
+    (2.5, "input", [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
+    (3.0, "frame", "platform"),
+    (3.0, "input", [0.0, 0.0, 0.0, 0.0, 0.0, 0.8]),           # yaw about the platform origin
+    (5.0, "input", [0.0, 0.0, 0.0, 0.0, 0.0, -0.8]),
+    (7.0, "frame", "tool:pipe-flange"),
+    (7.0, "input", [0.0, 0.0, 0.0, 0.6, 0.0, 0.0]),           # roll about the pipe flange
+    (8.5, "input", [0.0, 0.0, 0.0, -0.6, 0.0, 0.0]),
+    (10.0, "frame", "base"),
+    (10.0, "input", [0.8, 0.0, 0.0, 0.0, 0.0, 0.0]),           # back over the table
+    (12.0, "input", [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
+    (12.5, "button", 6),                                       # force control: touch down
+    (19.0, "button", 6),                                       # force control off
+    (19.2, "input", [0.0, 0.0, -0.8, 0.0, 0.0, 0.0]),          # lift off (Z is down)
+    (21.0, "input", [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
+    (21.5, "button", "stop"),
+]
+TELEOP_DURATION_S = 22.0
+TELEOP_PAYLOAD_KG = 150.0
+
+
+def run_teleop_demo(model: str, out: str | Path, *, json_output: bool = False,
+                    duration_s: float = TELEOP_DURATION_S) -> int:
+    """The simulated teleoperation demo; returns an exit status (0 when all went well)."""
+    from robocrane.control.simulate import simulate
+    from robocrane.poses import pose_from_xyzrpy
+
+    crane = load_crane(model)
+    start = pose_from_xyzrpy(*TELEOP_START) if crane.name == "nist-large" else None
+    script = TELEOP_SCRIPT if crane.tools.get("pipe-flange") is not None else [
+        e for e in TELEOP_SCRIPT if not (e[1] == "frame" and str(e[2]).startswith("tool"))]
+    tr = simulate(crane, script, duration_s=duration_s, payload_mass=TELEOP_PAYLOAD_KG,
+                  start_pose=start)
+    out_dir = Path(out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    png = out_dir / "teleop.png"
+    _plot_teleop(crane, tr, png)
+    s = tr.summary()
+    force_mode = tr.mode == "force"
+    settled = force_mode & (tr.t > tr.t[force_mode][0] + 3.0) if force_mode.any() else force_mode
+    s.update(
+        model=crane.name, payload_kg=TELEOP_PAYLOAD_KG, plot=str(png),
+        data=str(out_dir / "teleop.json"),
+        force_setpoint_n=200.0,
+        force_settled_mean_n=float(tr.force_z[settled].mean()) if settled.any() else None,
+        modes=sorted(set(tr.mode.tolist())),
+        final_mode=str(tr.mode[-1]),
+        tensions_within_limits=bool(tr.tensions.min() >= crane.cables.t_min_n
+                                    and tr.tensions.max() <= crane.cables.t_max_n),
+        events=[f"{t:.2f} s: {e}" for t, e in tr.events],
+    )
+    (out_dir / "teleop.json").write_text(json.dumps(s, indent=1))
+    ok = s["tensions_within_limits"] and not s["faults"] and s["final_mode"] == "stopped"
+    if json_output:
+        print(json.dumps(s))
+    else:
+        print(f"simulated teleoperation of {crane.name} with {TELEOP_PAYLOAD_KG:g} kg, "
+              f"{s['duration_s']:.1f} s, {s['cycles']} control cycles")
+        for line in s["events"]:
+            print("  " + line)
+        print(f"cable tensions {s['min_tension_n']:.0f}..{s['max_tension_n']:.0f} N "
+              f"(limits {crane.cables.t_min_n:g}..{crane.cables.t_max_n:g} N): "
+              f"{'within limits' if s['tensions_within_limits'] else 'LIMIT VIOLATED'}")
+        if s["force_settled_mean_n"] is not None:
+            print(f"force control: contact force settled at {s['force_settled_mean_n']:.0f} N "
+                  f"(set-point {s['force_setpoint_n']:.0f} N)")
+        print(f"pose estimate within {s['max_estimate_error_m'] * 1000:.2f} mm of the plant; "
+              f"control cycle median {s['cycle_median_us']:.0f} us, p99 {s['cycle_p99_us']:.0f} us")
+        print(f"plot: {png}\ndata: {out_dir / 'teleop.json'}")
+    return 0 if ok else 1
+
+
+def _plot_teleop(crane: Crane, tr: Any, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = tr.t
+    fig, axes = plt.subplots(4, 1, figsize=(10, 12), sharex=True)
+    for i in range(6):
+        line, = axes[0].plot(t, tr.lengths_cmd[:, i], lw=1.2, label=f"cable {i + 1} cmd")
+        axes[0].plot(t, tr.lengths_meas[:, i], lw=0.8, ls="--", color=line.get_color())
+        axes[1].plot(t, tr.tensions[:, i], lw=1, label=f"cable {i + 1}")
+    axes[0].set_ylabel("cable length [m]\n(solid: commanded, dashed: measured)")
+    axes[0].legend(ncol=6, fontsize=7)
+    axes[0].set_title(f"{crane.name}: simulated teleoperation")
+    axes[1].axhline(crane.cables.t_min_n, color="k", ls="--", lw=1)
+    axes[1].axhline(crane.cables.t_max_n, color="r", ls="--", lw=1)
+    axes[1].set_ylabel("tension [N]")
+    axes[1].set_yscale("log")
+    for j, name in enumerate("xyz"):
+        axes[2].plot(t, tr.pose[:, j, 3], label=f"{name} (plant)")
+    axes[2].set_ylabel("platform position [m]")
+    axes[2].legend(fontsize=8)
+    axes[3].plot(t, tr.force_z, label="contact force Fz")
+    axes[3].axhline(200.0, color="k", ls=":", lw=1, label="set-point")
+    axes[3].set_ylabel("force sensor [N]")
+    axes[3].set_xlabel("time [s]")
+    modes = tr.mode
+    starts = np.flatnonzero(np.r_[True, modes[1:] != modes[:-1]])
+    for k, s0 in enumerate(starts):
+        s1 = starts[k + 1] if k + 1 < len(starts) else len(modes) - 1
+        if modes[s0] == "force":
+            for ax in axes:
+                ax.axvspan(t[s0], t[s1], color="orange", alpha=0.12)
+    axes[3].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)

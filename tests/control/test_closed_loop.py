@@ -97,6 +97,7 @@ def test_stops_at_the_upper_plane_and_moves_away(large: Crane) -> None:
                           (0.1, "input", [0, 0, -1, 0, 0, 0]),  # up (Z is down)
                           (9.0, "input", [0, 0, 1, 0, 0, 0])], duration_s=10.0,
                   payload_mass=100.0, start_pose=pose_from_xyzrpy(0, 0, 1.1))
+    assert not tr.status.fault[-1] and (tr.mode == "rate").all()
     dist = [large.plane_distances(p).min() for p in tr.pose_cmd]
     k9 = int(9.0 / 0.001)
     assert min(dist) >= d_min - 1e-9
@@ -153,16 +154,21 @@ def test_buttons_and_rate_throttle(large: Crane) -> None:
 @pytest.mark.parametrize("fault", [("encoder-jump", 2, 20000), ("drive-fault", 4),
                                    ("sensor-nan", 0)])
 def test_faults_stop_all_winches_and_latch(large: Crane, fault: tuple) -> None:
-    tr = simulate(large, [(0.0, "button", "servo"), (0.1, "input", [0.8, 0, 0, 0, 0, 0]),
-                          (1.0, "fault", fault), (2.5, "button", "reset")], duration_s=3.0,
-                  payload_mass=100.0)
+    tl = [(0.0, "button", "servo"), (0.1, "input", [0.8, 0, 0, 0, 0, 0]),
+          (1.0, "fault", fault), (2.5, "button", "reset")]
+    if fault[0] != "encoder-jump":  # a lasting condition: repaired before the reset
+        tl.append((2.4, "clear-fault", fault[:2]))
+    tr = simulate(large, tl, duration_s=3.0, payload_mass=100.0)
     k = int(1.0 / 0.001)
     after = tr.mode[k + 5: int(2.5 / 0.001)]
     assert (after == "fault").all()
     assert tr.status.fault[k + 5]
     assert tr.mode[-1] == "off"  # reset clears the latch; the drives stay off
-    # the set-points stopped moving together
-    assert np.ptp(tr.lengths_cmd[k + 300: int(2.5 / 0.001)], axis=0).max() < 1e-6
+    # the platform stopped (all six winches halted together) and hangs still
+    still = tr.pose[k + 500: int(2.5 / 0.001)]
+    assert np.ptp(still[:, :3, 3], axis=0).max() < 1e-3
+    assert np.linalg.norm(log_so3(still[-1][:3, :3] @ still[0][:3, :3].T)) < 1e-3
+    assert tr.tensions[k:].min() > large.cables.t_min_n
 
 
 def test_stale_input_ramps_to_zero(large: Crane) -> None:

@@ -147,6 +147,8 @@ class Controller:
         settings: controller settings (validated here).
         payload_mass, payload_com: the payload the controller compensates and
             checks tensions with [kg, m in {P}].
+        payload_size: full sizes of a box around the payload's centre of mass
+            [m] that must keep clear of obstacles (None: no payload geometry).
 
     Raises:
         RobocraneError: invalid settings, a model without limits, or devices
@@ -156,7 +158,8 @@ class Controller:
     def __init__(self, crane: Crane, devices: Devices,
                  solver: SolverProfile | str | QPSolver = "daqp",
                  settings: ControllerSettings | None = None, payload_mass: float = 0.0,
-                 payload_com: tuple[float, float, float] | FloatArray = (0.0, 0.0, 0.0)) -> None:
+                 payload_com: tuple[float, float, float] | FloatArray = (0.0, 0.0, 0.0),
+                 payload_size: tuple[float, float, float] | None = None) -> None:
         self.crane = crane
         self.devices = devices
         self.settings = s = settings or ControllerSettings()
@@ -189,9 +192,10 @@ class Controller:
         self.qp_log: list[tuple[FloatArray, ...]] | None = None
         self.weights = np.array(s.qp.tracking, dtype=np.float64)
         self.profiles = WinchProfiles(crane, self.dt)
-        payload_half = None
-        if payload_mass > 0:
-            payload_half = np.array([0.25, 0.25, 0.25])
+        payload_half = None if payload_size is None else np.asarray(payload_size, float) / 2.0
+        if payload_half is not None and (payload_half.shape != (3,) or
+                                         not np.all(payload_half > 0)):
+            raise RobocraneError(f"payload_size must be 3 positive sizes, got {payload_size}")
         self.clearance = ClearanceModel(crane, payload_half, self.coms[1])
         w = crane.winches
         self.w_radius = np.array(w.drum_radius_m)
@@ -285,6 +289,8 @@ class Controller:
         """Apply a mode command now (front panel, scripts); returns whether it took effect."""
         before = self.mode.mode
         ok = self.mode.command(name, self.devices.clock.now(), self.tools)
+        if ok and name == "reset":
+            self.devices.drives.reset_faults()
         if ok:
             self._on_mode_change(before)
         return ok
@@ -340,7 +346,7 @@ class Controller:
                 self._fault(f"encoder jump of {jump:.3f} m in one cycle")
             elif not (math.isfinite(fz) and abs(fz) < self.settings.force_range_n):
                 self._fault(f"contact-force reading out of range ({fz})")
-            elif ds.any_fault:
+            elif ds.any_fault and mode != Mode.OFF:  # disabled drives may report old faults
                 self._fault("drive fault: " + "; ".join(ds.describe()))
             elif not np.all(np.isfinite(op.axes)):
                 self._fault("operator input is not finite")
@@ -397,7 +403,8 @@ class Controller:
                 s.qp.smoothness, s.qp.slack, s.qp.regularisation, s.qp.damper_gain, dt,
                 self.t_lo, self.t_hi, lim.cable_speed_m_s, lim.cable_accel_m_s2,
                 c.safety.min_plane_distance_m, self._clearance_target(mode),
-                lim.platform_speed_m_s, lim.platform_angular_speed_rad_s)
+                lim.platform_speed_m_s, lim.platform_angular_speed_rad_s,
+                s.qp.direction_weight)
         if self.qp_log is not None:  # recording for the solver comparison (off by default)
             self.qp_log.append((q.h.copy(), q.g.copy(), q.c.copy(), q.lower.copy(),
                                 q.upper.copy()))

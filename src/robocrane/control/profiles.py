@@ -14,11 +14,15 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from ruckig import InputParameter, OutputParameter, Result, Ruckig, Synchronization
+from ruckig import InputParameter, OutputParameter, Result, Ruckig, RuckigError, Synchronization
 
 from robocrane.crane import Crane
 
 FloatArray = NDArray[np.float64]
+
+SNAP_M_S = 1e-9
+"""Target speeds below this are treated as zero (ruckig's phase synchronisation
+rejects some motions of ~1e-15 m/s) [m/s]."""
 
 PROFILE_OK = 0
 PROFILE_FINISHED = 1
@@ -67,10 +71,23 @@ class WinchProfiles:
         """
         inp = self._inp
         inp.target_position = target_position.tolist()
-        inp.target_velocity = target_velocity.tolist()
-        res = self._otg.update(inp, self._out)
+        inp.target_velocity = [0.0 if abs(v) < SNAP_M_S else v for v in target_velocity.tolist()]
+        try:
+            res = self._otg.update(inp, self._out)
+        except RuckigError:
+            res = Result.Error
         if res not in (Result.Working, Result.Finished):
-            return PROFILE_ERROR
+            # phase synchronisation can fail on degenerate (near-zero) motions:
+            # fall back to time synchronisation for this cycle
+            inp.synchronization = Synchronization.Time
+            try:
+                res = self._otg.update(inp, self._out)
+            except RuckigError:
+                res = Result.Error
+            finally:
+                inp.synchronization = Synchronization.Phase
+            if res not in (Result.Working, Result.Finished):
+                return PROFILE_ERROR
         out = self._out
         self.position[:] = out.new_position
         self.velocity[:] = out.new_velocity

@@ -6,9 +6,15 @@ cable-acceleration limits give when nothing else can.
 
 Objective::
 
-    ½‖ξ − ξ_des‖²_Wt + ½ μ‖ξ − ξ_prev‖² + ½ ρ‖s‖² (+ ε‖ξ‖² regularisation)
+    ½ w∥·(dᵀy − |y_des|)² + ½ w⊥·‖(I − d dᵀ) y‖² + ½ μ‖ξ − ξ_prev‖² + ½ ρ‖s‖² + ½ ε‖ξ‖²
 
-where ``ξ_des`` already carries the operator's command in the chosen frame
+in the scaled twist ``y = S·ξ`` (``S = diag(√tracking)``, so metres per second
+and radians per second are weighed by their per-axis weights), with ``d`` the
+unit direction of ``y_des = S·ξ_des``. Deviating from the commanded direction
+costs ``w⊥ = direction_weight·w∥``, slowing down along it only ``w∥``: when a
+limit is in the way the platform slows and stops rather than sliding off in
+a direction the operator did not ask for (a translation does not turn into a
+tilt). ``ξ_des`` already carries the operator's command in the chosen frame
 and, in force mode, the admittance law along platform Z.
 
 Constraints, linearised at the commanded pose T (rows of ``C``):
@@ -31,6 +37,7 @@ place each cycle.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,6 +73,8 @@ class QPWeights:
         regularisation: ε on ``‖ξ‖²`` (keeps H positive definite when a weight is 0).
         damper_gain: γ ∈ (0, 1], the fraction of the distance to a limit that one
             cycle may close.
+        direction_weight: w⊥ / w∥, the cost of leaving the commanded direction
+            relative to slowing down along it.
     """
 
     tracking: tuple[float, float, float, float, float, float] = (1.0, 1.0, 1.0, 4.0, 4.0, 4.0)
@@ -73,21 +82,34 @@ class QPWeights:
     slack: float = 1e4
     regularisation: float = 1e-6
     damper_gain: float = 0.1
+    direction_weight: float = 100.0
 
 
 @njit(cache=True)
 def fill_qp(h, g, c, l, u, lb, ub,  # outputs  # pragma: no cover - compiled
             w_mat, tensions, j_t, attach_r, plane_n, plane_d, xi_des, xi_prev, lspeed_prev,
             clear_grad, clear_d, n_clear, weights, mu, rho, eps, gamma, dt, t_lo, t_hi,
-            v_cable, a_cable, d_min, d_safe, v_plat, w_plat):
+            v_cable, a_cable, d_min, d_safe, v_plat, w_plat, w_perp):
     """Write the QP of the module docstring into preallocated arrays (no allocation)."""
     for i in range(N_VARS):
         g[i] = 0.0
         for j in range(N_VARS):
             h[i, j] = 0.0
+    # direction of the scaled desired twist
+    norm2 = 0.0
     for i in range(6):
-        h[i, i] = weights[i] + mu + eps
-        g[i] = -weights[i] * xi_des[i] - mu * xi_prev[i]
+        norm2 += weights[i] * xi_des[i] * xi_des[i]
+    norm = math.sqrt(norm2)
+    for i in range(6):
+        si = math.sqrt(weights[i])
+        di = si * xi_des[i] / norm if norm > 1e-12 else 0.0
+        for j in range(6):
+            sj = math.sqrt(weights[j])
+            dj = sj * xi_des[j] / norm if norm > 1e-12 else 0.0
+            # S (w∥ d dᵀ + w⊥ (I − d dᵀ)) S with w∥ = 1
+            h[i, j] = si * sj * ((1.0 - w_perp) * di * dj + (w_perp if i == j else 0.0))
+        h[i, i] += mu + eps
+        g[i] = -norm * si * di - mu * xi_prev[i]
         h[6 + i, 6 + i] = rho
     for r in range(N_ROWS):
         for j in range(N_VARS):

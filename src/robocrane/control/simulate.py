@@ -198,6 +198,7 @@ def simulate(
     start_pose: Any = None,
     sim_payload_mass: float | None = None,
     on_controller: Callable[[Controller], None] | None = None,
+    payload_size: Sequence[float] | None = None,
 ) -> Trace:
     """Run the controller on the simulated crane (see the module docstring).
 
@@ -216,6 +217,8 @@ def simulate(
         sim_payload_mass: the payload actually hung in the simulation, when it
             differs from what the controller is told (robustness tests).
         on_controller: called with the controller before the run (instrumentation).
+        payload_size: a box around the payload's centre of mass that the
+            controller keeps clear of obstacles [m] (None: no payload geometry).
 
     Raises:
         RobocraneError: bad model, profile, timeline or arguments (before running).
@@ -259,7 +262,8 @@ def simulate(
     devices = Devices(drives=sim.drives, operator=operator, clock=sim.clock,
                       torque=sim.torque_output, analog=sim.analog,
                       force_channel=analog.force_sensor_channel)
-    ctl = Controller(crane, devices, solver, settings, payload_mass, com)
+    ctl = Controller(crane, devices, solver, settings, payload_mass, com,
+                     None if payload_size is None else tuple(payload_size))  # type: ignore[arg-type]
     ctl.start()
     if on_controller is not None:
         on_controller(ctl)
