@@ -69,6 +69,13 @@ from robocrane.poses import log_so3
 
 FloatArray = NDArray[np.float64]
 
+TENSION_KP = 0.5
+"""Proportional gain of the load-cell tension loop (torque paths) [N/N]."""
+TENSION_KI_1_S = 20.0
+"""Integral gain of the load-cell tension loop [1/s]."""
+TENSION_INT_LIMIT_N = 500.0
+"""Anti-windup bound of the tension loop's integrator [N]."""
+
 STAGES = ("sense", "estimate", "decide", "qp", "check", "shape", "output", "total")
 
 
@@ -83,7 +90,8 @@ class Devices:
     analog: AnalogInputs | None = None
     force_channel: int | None = None
     load_cell_channels: tuple[int, ...] = ()
-    load_cell_n_per_v: float = 1.0
+    load_cell_scale_v_per_n: float = 1e-3
+    load_cell_offset_v: float = 0.0
 
 
 @dataclass
@@ -172,6 +180,10 @@ class Controller:
             raise RobocraneError("output 'torque' needs a torque output device")
         if devices.force_channel is not None and devices.analog is None:
             raise RobocraneError("a force-sensor channel needs analog inputs")
+        if devices.load_cell_channels and (devices.analog is None
+                                           or len(devices.load_cell_channels) != 6
+                                           or devices.load_cell_scale_v_per_n == 0.0):
+            raise RobocraneError("load cells need analog inputs, six channels and a scale")
         self.dt = s.period_s
         lim = crane.limits
         self.lim = lim
@@ -259,6 +271,11 @@ class Controller:
         self.e6 = z6()
         self._tension_qp: DaqpSolver | None = None
         self.tau_int = np.zeros(6)
+        self.t_int = np.zeros(6)
+        self.t_meas = np.full(6, np.nan)
+        self.t_lo_est = np.zeros(6)
+        self.t_hi_est = np.zeros(6)
+        self.cells = np.array(self.devices.load_cell_channels, dtype=np.int64)
         self.auto_twist: FloatArray | None = None
 
     # -- lifecycle ---------------------------------------------------------------
@@ -334,6 +351,9 @@ class Controller:
                 v = float(self.analog_buf[dev.force_channel])
                 fz = (v - fs.offset_v) / fs.scale_v_per_m * fs.stiffness_n_m if fs else v
         st.force_z_n = fz
+        if len(self.cells):
+            np.subtract(self.analog_buf[self.cells], dev.load_cell_offset_v, out=self.t_meas)
+            self.t_meas /= dev.load_cell_scale_v_per_n
         op = dev.operator.read()
         stale = op.stale or (st.t_s - op.t_s) > self.settings.operator_timeout_s
         st.stale_input = stale
@@ -350,6 +370,8 @@ class Controller:
                 self._fault("drive fault: " + "; ".join(ds.describe()))
             elif not np.all(np.isfinite(op.axes)):
                 self._fault("operator input is not finite")
+            elif len(self.cells) and not math.isfinite(float(self.t_meas.sum())):
+                self._fault("a load-cell reading is not finite")
         # 2. estimate
         status, iters, resid = self.crane.forward_kinematics_into(
             self.lengths_meas, self.pose_guess, self.pose_est, 1e-10, 20)
@@ -397,7 +419,14 @@ class Controller:
         lim = self.lim
         s = self.settings
         q = self.qp
-        fill_qp(q.h, q.g, q.c, q.l, q.u, q.lb, q.ub, self.w_mat, self.tensions_cmd, self.j_t,
+        if len(self.cells):  # limits act on whichever of statics and load cell is nearer
+            np.minimum(self.tensions_cmd, self.t_meas, out=self.t_lo_est)
+            np.maximum(self.tensions_cmd, self.t_meas, out=self.t_hi_est)
+        else:
+            self.t_lo_est[:] = self.tensions_cmd
+            self.t_hi_est[:] = self.tensions_cmd
+        fill_qp(q.h, q.g, q.c, q.l, q.u, q.lb, q.ub, self.w_mat, self.t_lo_est, self.t_hi_est,
+                self.j_t,
                 self.attach_r, self.plane_n, self.plane_dist, self.xi_des, self.xi_prev,
                 self.lspeed_prev, self.clear_grad, self.clear_d, self.n_clear, self.weights,
                 s.qp.smoothness, s.qp.slack, s.qp.regularisation, s.qp.damper_gain, dt,
@@ -550,11 +579,24 @@ class Controller:
         if ki > 0.0:
             self.tau_int += (ki * self.dt) * err
         self.tens_des += k_p * (err + self.tau_int) + d_p * (self.lspeed_meas - v_sp)
+        self._tension_loop()
         compensation_torques(self.tens_des, v_sp, a_sp, self.w_radius, self.w_ratio,
                              self.w_inertia, self.coulomb, self.viscous, OMEGA_EPS_RAD_S,
                              self.w_limit, self.torques)
         assert self.devices.torque is not None
         self.devices.torque.write_torques(self.torques)
+
+    def _tension_loop(self) -> None:
+        """With load cells: PI on the measured tensions so that winch friction (stiction)
+        does not stand between the commanded and the real cable tension."""
+        if not len(self.cells):
+            return
+        err = self.e6
+        np.subtract(self.tens_des, self.t_meas, out=err)
+        self.t_int += (TENSION_KI_1_S * self.dt) * err
+        np.clip(self.t_int, -TENSION_INT_LIMIT_N, TENSION_INT_LIMIT_N, out=self.t_int)
+        self.tens_des += TENSION_KP * err
+        self.tens_des += self.t_int
 
     def _stiffness_cycle(self, st: StepStatus) -> None:
         """Cartesian spring-damper about the reference pose, through a tension QP (D/A path)."""
@@ -587,7 +629,9 @@ class Controller:
         # cables must supply W t = −w_gravity + w_ctrl
         w_des = w_ctrl + self.w_mat @ self.tensions_cmd  # tensions_cmd balance gravity
         self._solve_tensions(w_des)
-        np.minimum(self.tens_des, c.cables.t_max_n, out=self.tens_des)
+        m_lo = self.tens_des - c.cables.t_min_n
+        self._tension_loop()
+        np.clip(self.tens_des, c.cables.t_min_n, c.cables.t_max_n, out=self.tens_des)
         self.lspeed_cmd[:] = 0.0
         compensation_torques(self.tens_des, self.lspeed_meas, self.lspeed_cmd, self.w_radius,
                              self.w_ratio, self.w_inertia, self.coulomb, self.viscous,
@@ -599,7 +643,6 @@ class Controller:
         self.devices.torque.write_torques(self.torques)
         st.step_fraction = 1.0
         st.active = 0
-        m_lo = self.tens_des - c.cables.t_min_n
         k = int(np.argmin(m_lo))
         st.min_margin_n = float(m_lo[k])
         st.limiting_cable = k
@@ -607,10 +650,11 @@ class Controller:
     def _solve_tensions(self, w_des: FloatArray) -> None:
         """``min ‖W t − w_des‖²`` with ``t_min + margin ≤ t ≤ t_max − margin`` (a small QP)."""
         if self._tension_qp is None:
+            # bounds only; one free dummy row because DAQP's update needs a non-empty A
             self._tension_qp = DaqpSolver()
-            self._tq_lb = np.full(6, self.t_lo)
-            self._tq_ub = np.full(6, self.t_hi)
-            self._tq_c = np.zeros((0, 6))
+            self._tq_lb = np.array([self.t_lo] * 6 + [-INF])
+            self._tq_ub = np.array([self.t_hi] * 6 + [INF])
+            self._tq_c = np.zeros((1, 6))
             self._tension_qp.setup(np.eye(6), np.zeros(6), self._tq_c, self._tq_lb, self._tq_ub)
         h = self.w_mat.T @ self.w_mat + 1e-9 * np.eye(6)
         g = -(self.w_mat.T @ w_des)
@@ -656,6 +700,7 @@ class Controller:
             self.xi_prev[:] = 0.0
             self.lspeed_prev[:] = 0.0
             self.tau_int[:] = 0.0
+            self.t_int[:] = 0.0
             d.reset_faults()
             d.enable()
             self.halted = False

@@ -87,10 +87,14 @@ class QPWeights:
 
 @njit(cache=True)
 def fill_qp(h, g, c, l, u, lb, ub,  # outputs  # pragma: no cover - compiled
-            w_mat, tensions, j_t, attach_r, plane_n, plane_d, xi_des, xi_prev, lspeed_prev,
-            clear_grad, clear_d, n_clear, weights, mu, rho, eps, gamma, dt, t_lo, t_hi,
+            w_mat, t_lo_est, t_hi_est, j_t, attach_r, plane_n, plane_d, xi_des, xi_prev,
+            lspeed_prev, clear_grad, clear_d, n_clear, weights, mu, rho, eps, gamma, dt, t_lo, t_hi,
             v_cable, a_cable, d_min, d_safe, v_plat, w_plat, w_perp):
-    """Write the QP of the module docstring into preallocated arrays (no allocation)."""
+    """Write the QP of the module docstring into preallocated arrays (no allocation).
+
+    ``t_lo_est``/``t_hi_est`` are the tension estimates the lower/upper limits act
+    on (the statics at the commanded pose, or the nearer of statics and load cell).
+    """
     for i in range(N_VARS):
         g[i] = 0.0
         for j in range(N_VARS):
@@ -118,8 +122,8 @@ def fill_qp(h, g, c, l, u, lb, ub,  # outputs  # pragma: no cover - compiled
         # tensions (velocity damper around the current tensions)
         for j in range(6):
             c[ROW_TENSION + i, j] = dt * j_t[i, j]
-        lo = gamma * (t_lo - tensions[i])
-        hi = gamma * (t_hi - tensions[i])
+        lo = gamma * (t_lo - t_lo_est[i])
+        hi = gamma * (t_hi - t_hi_est[i])
         l[ROW_TENSION + i] = lo if lo < 0.0 else 0.0
         u[ROW_TENSION + i] = hi if hi > 0.0 else 0.0
         # cable speeds L̇ = −Wᵀ ξ

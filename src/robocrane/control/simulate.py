@@ -261,7 +261,10 @@ def simulate(
     analog = profile.analog
     devices = Devices(drives=sim.drives, operator=operator, clock=sim.clock,
                       torque=sim.torque_output, analog=sim.analog,
-                      force_channel=analog.force_sensor_channel)
+                      force_channel=analog.force_sensor_channel,
+                      load_cell_channels=tuple(analog.load_cell_channels),
+                      load_cell_scale_v_per_n=analog.load_cell_scale_v_per_n,
+                      load_cell_offset_v=analog.load_cell_offset_v)
     ctl = Controller(crane, devices, solver, settings, payload_mass, com,
                      None if payload_size is None else tuple(payload_size))  # type: ignore[arg-type]
     ctl.start()
