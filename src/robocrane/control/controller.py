@@ -570,9 +570,12 @@ class Controller:
         kernels.tension_state(self.pose_cmd, c.base_points, c.platform_points, c.gravity,
                               self.masses, self.coms, self.extra, self.w_mat, self.lengths_cmd,
                               self.tens_des, self.j_t, self.ws_state)
-        # PD in cable space: a longer cable than the set-point needs more haul-in tension
-        k_p = c.cables.ea_n / float(self.home_lengths.mean())
-        d_p = 2.0 * 0.7 * math.sqrt(k_p * self.crane.total_mass(self.payload_mass) / 6.0)
+        # PD in cable space: a longer cable than the set-point needs more haul-in tension;
+        # gains from the bandwidth on a sixth of the suspended mass per cable
+        m_cable = self.crane.total_mass(self.payload_mass) / 6.0
+        wn = 2.0 * math.pi * self.settings.torque_bandwidth_hz
+        k_p = m_cable * wn * wn
+        d_p = 2.0 * self.settings.torque_damping_ratio * m_cable * wn
         err = self.e6
         np.subtract(self.lengths_meas, l_sp, out=err)
         ki = self.settings.torque_integral_1_s

@@ -12,8 +12,9 @@ Procedure (:func:`run_friction_experiment`):
    checked by the QP and the exact tension check like any operator command;
 3. on the constant-speed part of each move it averages, per winch, the haul-in
    motor speed ``ω = −N·L̇/r`` and the friction torque
-   ``τ_f = τ_applied − (r/N)·t_statics(pose) − J·ω̇`` (the torque the controller
-   applied minus what the statics say gravity needs);
+   ``τ_f = τ_applied − (r/N)·t − J·ω̇`` (the torque the controller applied minus
+   what the cable tension t needs: measured by the load cells when there are
+   some, else the statics at the estimated pose; ω̇ ≈ 0 at constant speed);
 4. it fits ``τ_f = τ_c·σ(ω) + b·ω`` per winch (:func:`~robocrane.control.compensation.fit_friction`)
    and can write the result into the hardware profile's ``[calibration]``
    (:func:`write_calibration`).
@@ -63,20 +64,22 @@ class FrictionResult:
 def run_friction_experiment(
     ctl: Controller,
     speeds_m_s: tuple[float, ...] = (0.02, 0.04, 0.06, 0.08),
-    travel_m: float = 0.08,
-    settle_s: float = 0.6,
-    integral_gain: float = 40.0,
+    measure_s: float = 1.5,
+    settle_s: float = 1.5,
+    integral_gain: float = 2.0,
 ) -> FrictionResult:
     """Run the experiment on a started controller whose devices include a torque output.
 
     Args:
         ctl: the controller (its mode must be off; it is left off afterwards).
-        speeds_m_s: platform speeds along base Z; each is run down and up.
-        travel_m: length of each move [m] (the platform returns to its start).
-        settle_s: part of each move discarded before averaging (acceleration,
-            integrator settling) [s].
+        speeds_m_s: platform speeds along base Z; each is run down and up (the
+            platform returns to its start; a move is ``v·(settle_s + measure_s)`` long).
+        measure_s: constant-speed time averaged per move [s].
+        settle_s: first part of each move, discarded (acceleration, the profile
+            catching up, integrator settling) [s].
         integral_gain: integral gain on the cable set-point error [1/s] of the
-            cable-space PD (the integrator is what learns the friction).
+            cable-space PD, which learns the friction when there are no load cells
+            (with load cells the tension loop does).
 
     Raises:
         RobocraneError: no torque output, a fault during the experiment, or too
@@ -107,33 +110,45 @@ def run_friction_experiment(
         for v in speeds_m_s:
             for direction in (1.0, -1.0):
                 twist = np.array([0.0, 0.0, direction * v, 0.0, 0.0, 0.0])
-                duration = travel_m / v
-                n = round(duration / dt)
+                n = round((settle_s + measure_s) / dt)
                 skip = round(settle_s / dt)
                 if n - skip < 20:
-                    raise RobocraneError(f"speed {v} m/s: the move is too short to average; "
-                                         "lower the speed or raise travel_m")
+                    raise RobocraneError("measure_s is too short to average (< 20 cycles)")
                 acc_w = np.zeros(6)
                 acc_t = np.zeros(6)
                 count = 0
+                edge = max(1, (n - skip) // 10)
+                w_first = np.zeros(6)
+                w_last = np.zeros(6)
                 ctl.auto_twist = twist
                 for i in range(n):
                     st = ctl.step()
                     if st.mode == Mode.FAULT:
                         raise RobocraneError(f"friction experiment stopped: {st.fault}")
                     if i >= skip:
-                        kernels.tension_state(ctl.pose_est, crane.base_points,
-                                              crane.platform_points, crane.gravity, ctl.masses,
-                                              ctl.coms, ctl.extra, wmat, lengths, tens, jac, ws)
+                        if len(ctl.cells):  # measured tensions: the best gravity estimate
+                            tens[:] = ctl.t_meas
+                        else:
+                            kernels.tension_state(ctl.pose_est, crane.base_points,
+                                                  crane.platform_points, crane.gravity,
+                                                  ctl.masses, ctl.coms, ctl.extra, wmat,
+                                                  lengths, tens, jac, ws)
                         omega = -k_motor * ctl.lspeed_meas
                         acc_w += omega
                         acc_t += ctl.torques - tens / k_motor
                         count += 1
+                        if i < skip + edge:
+                            w_first += omega
+                        elif i >= n - edge:
+                            w_last += omega
                     clock.sleep_until(clock.now() + dt)
                 ctl.auto_twist = None
                 _run(ctl, clock, 0.4, None)
+                # the mean of J·ω̇ over the window is J·(ω_end − ω_start)/T
+                span = (count - edge) * dt
+                inertia = np.asarray(w.inertia_kg_m2) * (w_last - w_first) / edge / span
                 samples_w.append(acc_w / count)
-                samples_t.append(acc_t / count)
+                samples_t.append(acc_t / count - inertia)
         ctl.command("servo-off")
     finally:
         ctl.auto_twist = None

@@ -58,6 +58,8 @@ class ControllerSettings:
         max_halvings: step halvings the exact check tries before holding still.
         torque_integral_1_s: integral gain of the torque output's cable-space PD
             (0 = PD only; the friction experiment turns it on).
+        torque_bandwidth_hz, torque_damping_ratio: the cable-space PD of the torque
+            output (set-point tracking in torque control).
     """
 
     period_s: float = 0.001
@@ -85,6 +87,8 @@ class ControllerSettings:
     friction_viscous_nm_s: tuple[float, ...] | None = None
     max_halvings: int = 8
     torque_integral_1_s: float = 0.0
+    torque_bandwidth_hz: float = 4.0
+    torque_damping_ratio: float = 0.9
 
     def validate(self) -> None:
         """Raise :class:`RobocraneError` naming the first bad setting."""
@@ -93,7 +97,8 @@ class ControllerSettings:
 
         for name in ("period_s", "operator_timeout_s", "force_gain_m_s_per_n",
                      "force_speed_m_s", "stiffness_n_m", "stiffness_nm_rad", "home_gain_1_s",
-                     "encoder_jump_m", "force_range_n", "fk_max_residual_m", "rate_step"):
+                     "encoder_jump_m", "force_range_n", "fk_max_residual_m", "rate_step",
+                     "torque_bandwidth_hz", "torque_damping_ratio"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise bad(name, f"must be a positive number, got {v!r}")

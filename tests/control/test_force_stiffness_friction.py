@@ -1,0 +1,105 @@
+"""Force control, the stiffness mode and the friction experiment, closed loop on the sim."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+import robocrane
+from robocrane.config import read_toml
+from robocrane.control.controller import Controller, Devices
+from robocrane.control.identification import run_friction_experiment, write_calibration
+from robocrane.control.simulate import settings_from_profile, simulate
+from robocrane.crane import Crane
+from robocrane.devices.scripted import ScriptedOperatorInput
+from robocrane.hwprofile import load_hw_profile
+from robocrane.model import load_model_data
+from robocrane.poses import pose_from_xyzrpy
+
+from ..conftest import MODELS
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def large() -> Crane:
+    return robocrane.load_crane(MODELS / "nist-large.toml")
+
+
+def test_force_control_touch_down_settles_without_bouncing(large: Crane) -> None:
+    """Touching down on the work table: the reading settles at the set-point within 5%
+    and, once in contact, the plate never leaves the table again."""
+    setpoint = 200.0
+    tr = simulate(large, [(0.0, "button", "servo"), (0.2, "button", 6)], duration_s=9.0,
+                  payload_mass=100.0, start_pose=pose_from_xyzrpy(0.6, -0.3, 4.75))
+    f = tr.force_z
+    contact = int(np.argmax(f > 5.0))
+    assert contact > 0, "never touched"
+    assert (tr.mode[300:] == "force").all()
+    assert f[contact:].min() > 0.0  # no bounce: contact is kept
+    tail = f[-1000:]
+    assert abs(tail.mean() - setpoint) < 0.05 * setpoint
+    assert np.ptp(tail) < 0.05 * setpoint
+    assert tr.tensions.min() > large.cables.t_min_n
+
+
+def test_stiffness_mode_displacement_is_k_inverse_f(large: Crane) -> None:
+    """A known external force and moment displace the platform by K⁻¹·w within 10%
+    (K = diag(k_t, k_t, k_t, k_r, k_r, k_r) of the controller settings)."""
+    force = np.array([300.0, -200.0, 0.0, 0.0, 0.0, 0.0])
+    moment = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 120.0])
+    tr = simulate(large, [(0.0, "button", "servo"), (0.1, "button", "stiffness"),
+                          (1.0, "wrench", force), (5.0, "wrench", moment)],
+                  duration_s=9.0, payload_mass=100.0)
+    kt = kr = 2.0e4  # ControllerSettings defaults
+    assert (tr.mode[200:] == "stiffness").all()
+    p0 = tr.pose[900][:3, 3]
+    d = tr.pose[4900][:3, 3] - p0
+    np.testing.assert_allclose(d[:2], force[:2] / kt, rtol=0.10)
+    assert abs(d[2]) < 0.1 * np.linalg.norm(force[:2]) / kt
+    r1, r0 = tr.pose[8900][:3, :3], tr.pose[900][:3, :3]
+    angle_z = np.arctan2((r1 @ r0.T)[1, 0], (r1 @ r0.T)[0, 0])
+    assert angle_z == pytest.approx(moment[5] / kr, rel=0.10)
+
+
+def _friction_crane() -> Crane:
+    data = copy.deepcopy(read_toml(MODELS / "nist-large.toml"))
+    data["winches"]["coulomb_friction_nm"] = [0.20, 0.25, 0.30, 0.35, 0.40, 0.45]
+    data["winches"]["viscous_friction_nm_s"] = [0.003, 0.004, 0.005, 0.003, 0.004, 0.005]
+    crane = load_model_data(data, "friction-test")
+    assert isinstance(crane, Crane)
+    return crane
+
+
+def test_friction_experiment_recovers_known_friction(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """Per-winch Coulomb and viscous friction of the simulated winches within 10%,
+    written back into a copy of the hardware profile's [calibration]."""
+    from robocrane.sim.options import SimOptions
+    from robocrane.sim.plant import SimulatedCrane
+
+    crane = _friction_crane()
+    profile_path = tmp_path / "sim.toml"
+    profile_path.write_text((MODELS.parent / "hw" / "sim.toml").read_text())
+    prof = load_hw_profile(profile_path)
+    sim = SimulatedCrane(crane, payload_mass=100.0, options=SimOptions.from_profile(prof))
+    a = prof.analog
+    dev = Devices(sim.drives, ScriptedOperatorInput([(0.0, [0.0] * 6, [])], sim.clock),
+                  sim.clock, sim.torque_output, sim.analog, a.force_sensor_channel,
+                  tuple(a.load_cell_channels), a.load_cell_scale_v_per_n, a.load_cell_offset_v)
+    ctl = Controller(crane, dev, "daqp", settings_from_profile(prof, crane), payload_mass=100.0)
+    ctl.start()
+    res = run_friction_experiment(ctl)
+    w = crane.winches
+    assert w is not None
+    np.testing.assert_allclose(res.coulomb_nm, w.coulomb_friction_nm, rtol=0.10)
+    np.testing.assert_allclose(res.viscous_nm_s, w.viscous_friction_nm_s, rtol=0.10)
+    assert ctl.mode.mode.name == "OFF"
+    write_calibration(profile_path, res, "test run")
+    again = load_hw_profile(profile_path)
+    assert again.calibration is not None
+    np.testing.assert_allclose(again.calibration.coulomb_nm, res.coulomb_nm, rtol=1e-5)
+    np.testing.assert_allclose(again.calibration.viscous_nm_s, res.viscous_nm_s, rtol=1e-5)
+    write_calibration(profile_path, res, "second run")  # replaces, does not duplicate
+    assert profile_path.read_text().count("[calibration]") == 1
