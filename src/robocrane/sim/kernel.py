@@ -1,0 +1,429 @@
+"""The per-physics-step inner loop: cables, winches, encoders, servo boards (numba).
+
+One call of :func:`substep` sits between MuJoCo's ``mj_step1`` (kinematics,
+collisions) and ``mj_step2`` (forces → accelerations → Euler integration). It
+handles the six winches in compiled code; :func:`run_native` runs whole
+batches of physics steps without returning to Python by calling MuJoCo's C
+entry points by address (see :mod:`robocrane.sim.mjlib`).
+
+Per winch ``i`` and step ``dt`` (all SI; motor angle ``θ`` positive paying out):
+
+* **cable geometry** from the free body's state (``qpos = (p, q)``,
+  ``qvel = (v, ω_P)`` with ``v`` the platform origin's velocity in {B} and
+  ``ω_P`` the angular velocity in {P}), DESIGN §3::
+
+      r = R·b,  ℓ = a − (p + r),  L = |ℓ|,  u = ℓ/L,  L̇ = −u·(v + (R·ω_P) × r)
+
+  This is what MuJoCo's spatial tendons between the same sites compute
+  (``ten_length``, ``ten_velocity``; the tests check it), at a quarter of
+  the cost of a physics step less;
+* **cable** (tension-only, elastic, damped on the stretch rate)::
+
+      λ = λ₀ + (r/N)·θ                        unstretched length
+      t = max(0, EA·(L − λ)/λ + c·(L̇ − λ̇))    if L > λ, else 0
+
+  and the platform gets the generalised force of ``Σ t·u`` at the attachment
+  points, ``qfrc_applied = (f, Rᵀ·m)`` (``= −Jᵀ·t`` with the tendon Jacobian
+  J), plus the external wrench;
+* **encoder** on the cable roller at the exit point: it counts the stretched
+  cable passing it, ``s += (1 + t/EA)·Δλ``, quantised
+  ``count = offset + round(counts_per_m·s)`` (a stuck roller freezes it);
+* **servo board** (every step; modes as :class:`~robocrane.devices.interfaces.DriveMode`):
+  a trapezoidal profile generator for the reference ``x_r`` (position mode:
+  toward the target within ``v_max``, ``a_max``; velocity-profile and halt
+  modes: the reference speed ramps to the commanded one) and a PID on the
+  position error ``e = (x_r − count)/counts_per_m`` [m]::
+
+      τ = I − Kp·e − Kd·ė_f,   I ← I − Ki·e·dt   (ė_f: first-order filtered)
+
+  In velocity mode the amplifier's PI loop (armature feedback: the true motor
+  speed) replaces it; in torque mode the D/A command is used as is. The torque
+  ``τ`` (positive hauling in) saturates at the limit; a disabled or faulted
+  drive gives none and its brake holds;
+* **winch** (semi-implicit Euler, stiction-exact Coulomb friction)::
+
+      p = J·ω + dt·((r/N)·t − τ)
+      ω⁺ = 0                                 if |p| ≤ dt·τ_c
+      ω⁺ = (p − sign(p)·dt·τ_c) / (J + dt·b)  otherwise
+      θ⁺ = θ + dt·ω⁺
+
+  with ``τ_c`` the Coulomb torque plus the brake's when applied.
+
+The state lives in three preallocated arrays (rows below, one column per
+winch): parameters ``par`` (rows ``P_*``), float state ``st`` (``S_*``) and
+integer state ``ist`` (``I_*``), plus the global vector ``glo`` (``G_*``).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from llvmlite import ir
+from numba import carray, njit, types
+from numba.extending import intrinsic
+
+# -- parameter rows par[row, i] ---------------------------------------------------
+P_RN = 0  # r/N: cable metres per motor radian
+P_J = 1  # inertia at the motor shaft [kg·m²]
+P_TC = 2  # Coulomb friction [N·m]
+P_B = 3  # viscous friction [N·m·s/rad]
+P_TLIM = 4  # motor torque limit [N·m]
+P_EA = 5  # axial stiffness EA [N]
+P_CD = 6  # cable damping coefficient [N·s/m]
+P_CPM = 7  # counts per metre (signed)
+P_LAM0 = 8  # unstretched length at θ = 0 [m]
+P_KP = 9  # position loop [N·m/m]
+P_KI = 10  # [N·m/(m·s)]
+P_KD = 11  # [N·m·s/m]
+P_DALPHA = 12  # derivative filter coefficient dt/(τ_d + dt)
+P_KVP = 13  # velocity loop [N·m·s/rad]
+P_KVI = 14  # [N·m/rad]
+P_BRAKE = 15  # brake holding torque [N·m]
+P_FERR = 16  # following-error limit [m]
+P_ILIM = 17  # integrator limit [N·m]
+P_A = 18  # rows 18..20: exit point a_i in {B} [m]
+P_B_PT = 21  # rows 21..23: attachment point b_i in {P} [m]
+N_P = 24
+
+# -- float state rows st[row, i] -------------------------------------------------
+S_THETA = 0  # motor angle, paying out positive [rad]
+S_OMEGA = 1  # motor speed [rad/s]
+S_LAM = 2  # unstretched length λ [m]
+S_ENC = 3  # stretched cable past the roller since home [m]
+S_T = 4  # tension [N]
+S_TAU = 5  # applied motor torque, hauling in positive [N·m]
+S_TAUCMD = 6  # D/A torque command [N·m]
+S_XR = 7  # profile reference position [counts, continuous]
+S_VR = 8  # profile reference speed [counts/s]
+S_XT = 9  # position target [counts, continuous]
+S_VT = 10  # velocity target [counts/s]
+S_VMAX = 11  # [counts/s]
+S_AMAX = 12  # [counts/s²]
+S_INT = 13  # integrator [N·m]
+S_DF = 14  # filtered error rate [m/s]
+S_EPREV = 15  # previous error [m]
+S_VSET = 16  # velocity-mode set-point, paying out positive [m/s]
+S_FERR = 17  # following error x_r − count [counts]
+S_L = 18  # cable length L at the start of the last step [m]
+S_LDOT = 19  # its rate L̇ [m/s]
+N_S = 20
+
+# -- integer state rows ist[row, i] -----------------------------------------------
+I_MODE = 0  # DriveMode
+I_ENABLED = 1
+I_FAULT = 2  # DriveFault bits (latched)
+I_COUNT = 3  # counter, continuous (the raw value is this modulo 2**bits)
+I_OFFSET = 4  # counter offset (initial value, injected jumps, lost counts)
+I_STUCK = 5  # encoder stuck (fault injection)
+I_CUT = 6  # cable carries no tension (fault injection)
+I_DONE = 7  # trajectory complete
+I_SAT = 8  # torque saturated in the last step
+I_AMPCOND = 9  # amplifier fault condition present (fault injection)
+N_I = 10
+
+# -- global vector glo --------------------------------------------------------------
+G_WRENCH = 0  # 6 entries: external force, moment about the platform origin, {B}
+G_DT = 6  # physics step [s]
+N_G = 7
+
+# -- addresses and sizes for run_native (int64 vector) -----------------------------------
+M_STEP1 = 0  # address of mj_step1
+M_STEP2 = 1  # address of mj_step2
+M_MODEL = 2  # mjModel*
+M_DATA = 3  # mjData*
+M_QPOS = 4  # data.qpos (nq,)
+M_QVEL = 5  # data.qvel (nv,)
+M_QFRC = 6  # data.qfrc_applied (nv,)
+M_NQ = 7
+M_NV = 8
+N_M = 9
+
+MODE_OFF = 0
+MODE_POSITION = 1
+MODE_VELOCITY = 2
+MODE_VELOCITY_PROFILE = 3
+MODE_TORQUE = 4
+MODE_HALT = 5
+FAULT_FOLLOWING = 1
+FAULT_AMPLIFIER = 2
+FAULT_STOPPING = 1 | 2 | 4 | 16
+
+
+@njit(cache=True, error_model="numpy")
+def _profile(i, dt, mode, st, ist):  # pragma: no cover - compiled
+    """Advance the reference generator of drive ``i`` by one step."""
+    a = st[S_AMAX, i]
+    v = st[S_VR, i]
+    if mode == MODE_POSITION:
+        e = st[S_XT, i] - st[S_XR, i]
+        if e == 0.0 and v == 0.0:  # holding
+            ist[I_DONE, i] = 1
+            return
+        h = a * dt * dt
+        vlim = a * dt * (math.sqrt(0.25 + 2.0 * abs(e) / h) - 0.5)
+        vdes = min(st[S_VMAX, i], vlim)
+        if e < 0.0:
+            vdes = -vdes
+        dv = min(max(vdes - v, -a * dt), a * dt)
+        v += dv
+        step = v * dt
+        if e * step > 0.0 and abs(e) <= abs(step):  # arrives this step
+            st[S_XR, i] = st[S_XT, i]
+        else:
+            st[S_XR, i] += step
+        st[S_VR, i] = v
+        ist[I_DONE, i] = 1 if (v == 0.0 and st[S_XR, i] == st[S_XT, i]) else 0
+    else:  # velocity profile and halt: ramp the reference speed
+        vt = st[S_VT, i]
+        dv = min(max(vt - v, -a * dt), a * dt)
+        v += dv
+        st[S_VR, i] = v
+        st[S_XR, i] += v * dt
+        ist[I_DONE, i] = 1 if v == vt else 0
+
+
+@njit(cache=True, error_model="numpy")
+def _servo(i, dt, par, st, ist):  # pragma: no cover - compiled
+    """Motor torque of drive ``i`` this step (before saturation) [N·m, hauling in]."""
+    mode = ist[I_MODE, i]
+    if mode == MODE_TORQUE:
+        return st[S_TAUCMD, i]
+    cpm = par[P_CPM, i]
+    if mode == MODE_VELOCITY:
+        a_m = st[S_AMAX, i] / abs(cpm)
+        vt = st[S_VT, i] / cpm
+        vs = st[S_VSET, i]
+        vs += min(max(vt - vs, -a_m * dt), a_m * dt)
+        st[S_VSET, i] = vs
+        ist[I_DONE, i] = 1 if vs == vt else 0
+        ew = vs / par[P_RN, i] - st[S_OMEGA, i]
+        u = st[S_INT, i] - par[P_KVP, i] * ew
+        di = -par[P_KVI, i] * ew * dt
+        st[S_XR, i] = ist[I_COUNT, i]
+        st[S_VR, i] = vs * cpm
+        st[S_FERR, i] = 0.0
+    else:
+        _profile(i, dt, mode, st, ist)
+        ferr = st[S_XR, i] - ist[I_COUNT, i]
+        st[S_FERR, i] = ferr
+        e = ferr / cpm
+        if abs(e) > par[P_FERR, i]:
+            ist[I_FAULT, i] |= FAULT_FOLLOWING
+        de = (e - st[S_EPREV, i]) / dt
+        st[S_EPREV, i] = e
+        st[S_DF, i] += par[P_DALPHA, i] * (de - st[S_DF, i])
+        u = st[S_INT, i] - par[P_KP, i] * e - par[P_KD, i] * st[S_DF, i]
+        di = -par[P_KI, i] * e * dt
+    # conditional integration (anti-windup): not further into saturation
+    lim = par[P_TLIM, i]
+    if not ((u >= lim and di > 0.0) or (u <= -lim and di < 0.0)):
+        ilim = par[P_ILIM, i]
+        st[S_INT, i] = min(max(st[S_INT, i] + di, -ilim), ilim)
+    return u
+
+
+@njit(cache=True, error_model="numpy")
+def _rotation(qpos, rot):  # pragma: no cover - compiled
+    """Rotation matrix of the free joint's quaternion ``qpos[3:7]`` (w x y z) into ``rot``."""
+    qw, qx, qy, qz = qpos[3], qpos[4], qpos[5], qpos[6]
+    nq = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    qw *= nq
+    qx *= nq
+    qy *= nq
+    qz *= nq
+    rot[0, 0] = 1.0 - 2.0 * (qy * qy + qz * qz)
+    rot[0, 1] = 2.0 * (qx * qy - qw * qz)
+    rot[0, 2] = 2.0 * (qx * qz + qw * qy)
+    rot[1, 0] = 2.0 * (qx * qy + qw * qz)
+    rot[1, 1] = 1.0 - 2.0 * (qx * qx + qz * qz)
+    rot[1, 2] = 2.0 * (qy * qz - qw * qx)
+    rot[2, 0] = 2.0 * (qx * qz - qw * qy)
+    rot[2, 1] = 2.0 * (qy * qz + qw * qx)
+    rot[2, 2] = 1.0 - 2.0 * (qx * qx + qy * qy)
+
+
+@njit(cache=True, error_model="numpy")
+def _cable(i, qpos, qvel, rot, par, st, ist, geo):  # pragma: no cover - compiled
+    """Geometry and tension of cable ``i``: fills ``geo = (L, L̇, u, r)`` and returns ``t``."""
+    bx, by, bz = par[P_B_PT, i], par[P_B_PT + 1, i], par[P_B_PT + 2, i]
+    rx = rot[0, 0] * bx + rot[0, 1] * by + rot[0, 2] * bz
+    ry = rot[1, 0] * bx + rot[1, 1] * by + rot[1, 2] * bz
+    rz = rot[2, 0] * bx + rot[2, 1] * by + rot[2, 2] * bz
+    lx = par[P_A, i] - (qpos[0] + rx)
+    ly = par[P_A + 1, i] - (qpos[1] + ry)
+    lz = par[P_A + 2, i] - (qpos[2] + rz)
+    length = math.sqrt(lx * lx + ly * ly + lz * lz)
+    inv = 1.0 / length
+    ux, uy, uz = lx * inv, ly * inv, lz * inv
+    wlx, wly, wlz = qvel[3], qvel[4], qvel[5]
+    wx = rot[0, 0] * wlx + rot[0, 1] * wly + rot[0, 2] * wlz
+    wy = rot[1, 0] * wlx + rot[1, 1] * wly + rot[1, 2] * wlz
+    wz = rot[2, 0] * wlx + rot[2, 1] * wly + rot[2, 2] * wlz
+    pvx = qvel[0] + wy * rz - wz * ry
+    pvy = qvel[1] + wz * rx - wx * rz
+    pvz = qvel[2] + wx * ry - wy * rx
+    ldot = -(ux * pvx + uy * pvy + uz * pvz)
+    geo[0] = length
+    geo[1] = ldot
+    geo[2] = ux
+    geo[3] = uy
+    geo[4] = uz
+    geo[5] = rx
+    geo[6] = ry
+    geo[7] = rz
+    lam = st[S_LAM, i]
+    stretch = length - lam
+    t = 0.0
+    if stretch > 0.0 and ist[I_CUT, i] == 0:
+        t = par[P_EA, i] * stretch / lam + par[P_CD, i] * (ldot - par[P_RN, i] * st[S_OMEGA, i])
+        if t < 0.0:
+            t = 0.0
+    return t
+
+
+@njit(cache=True, error_model="numpy")
+def tensions_now(qpos, qvel, par, st, ist, out):  # pragma: no cover - compiled
+    """Tensions at the current state (the law of :func:`substep`) into ``out`` [N]."""
+    rot = np.empty((3, 3))
+    geo = np.empty(8)
+    _rotation(qpos, rot)
+    for i in range(6):
+        out[i] = _cable(i, qpos, qvel, rot, par, st, ist, geo)
+
+
+@njit(cache=True, error_model="numpy")
+def substep(dt, qpos, qvel, qfrc, par, st, ist, glo):  # pragma: no cover - compiled
+    """One physics step of the six winches; fills ``qfrc`` (MuJoCo ``qfrc_applied``)."""
+    _substep(dt, qpos, qvel, qfrc, par, st, ist, glo, np.empty((3, 3)), np.empty(8))
+
+
+@njit(cache=True, error_model="numpy")
+def _substep(dt, qpos, qvel, qfrc, par, st, ist, glo, rot, geo):  # pragma: no cover - compiled
+    """:func:`substep` with scratch arrays ``rot (3, 3)`` and ``geo (8,)``."""
+    _rotation(qpos, rot)
+    fx = glo[G_WRENCH]
+    fy = glo[G_WRENCH + 1]
+    fz = glo[G_WRENCH + 2]
+    mx = glo[G_WRENCH + 3]
+    my = glo[G_WRENCH + 4]
+    mz = glo[G_WRENCH + 5]
+    for i in range(6):
+        # cable geometry and tension from the state at the start of the step
+        t = _cable(i, qpos, qvel, rot, par, st, ist, geo)
+        st[S_L, i] = geo[0]
+        st[S_LDOT, i] = geo[1]
+        st[S_T, i] = t
+        # its force t·u at the attachment point, moment about the platform origin
+        cx, cy, cz = t * geo[2], t * geo[3], t * geo[4]
+        rx, ry, rz = geo[5], geo[6], geo[7]
+        fx += cx
+        fy += cy
+        fz += cz
+        mx += ry * cz - rz * cy
+        my += rz * cx - rx * cz
+        mz += rx * cy - ry * cx
+        lam = st[S_LAM, i]
+        rn = par[P_RN, i]
+        omega = st[S_OMEGA, i]
+        # servo board
+        if ist[I_AMPCOND, i] != 0:
+            ist[I_FAULT, i] |= FAULT_AMPLIFIER
+        braked = True
+        u = 0.0
+        if ist[I_ENABLED, i] != 0 and (ist[I_FAULT, i] & FAULT_STOPPING) == 0:
+            u = _servo(i, dt, par, st, ist)
+            braked = False
+            if (ist[I_FAULT, i] & FAULT_STOPPING) != 0:  # faulted in this step
+                u = 0.0
+                braked = True
+        if braked:
+            ist[I_ENABLED, i] = 0
+            ist[I_MODE, i] = MODE_OFF
+        lim = par[P_TLIM, i]
+        ist[I_SAT, i] = 0
+        if u > lim:
+            u = lim
+            ist[I_SAT, i] = 1
+        elif u < -lim:
+            u = -lim
+            ist[I_SAT, i] = 1
+        st[S_TAU, i] = u
+        # winch: semi-implicit Euler with stiction-exact Coulomb friction
+        jm = par[P_J, i]
+        tc = par[P_TC, i] + (par[P_BRAKE, i] if braked else 0.0)
+        p = jm * omega + dt * (rn * t - u)
+        if abs(p) <= dt * tc:
+            omega = 0.0
+        elif p > 0.0:
+            omega = (p - dt * tc) / (jm + dt * par[P_B, i])
+        else:
+            omega = (p + dt * tc) / (jm + dt * par[P_B, i])
+        st[S_OMEGA, i] = omega
+        st[S_THETA, i] += dt * omega
+        lam_new = par[P_LAM0, i] + rn * st[S_THETA, i]
+        st[S_ENC, i] += (1.0 + t / par[P_EA, i]) * (lam_new - lam)
+        st[S_LAM, i] = lam_new
+        if ist[I_STUCK, i] == 0:
+            quantised = math.floor(par[P_CPM, i] * st[S_ENC, i] + 0.5)
+            ist[I_COUNT, i] = ist[I_OFFSET, i] + np.int64(quantised)
+    # generalised force on the free joint: (f, Rᵀ·m); nothing on the sensor plate
+    for j in range(qfrc.shape[0]):
+        qfrc[j] = 0.0
+    qfrc[0] = fx
+    qfrc[1] = fy
+    qfrc[2] = fz
+    qfrc[3] = rot[0, 0] * mx + rot[1, 0] * my + rot[2, 0] * mz
+    qfrc[4] = rot[0, 1] * mx + rot[1, 1] * my + rot[2, 1] * mz
+    qfrc[5] = rot[0, 2] * mx + rot[1, 2] * my + rot[2, 2] * mz
+
+
+def _call_void2_typer(typingctx, fn, a, b):  # pragma: no cover - compile time
+    """Call the C function at address ``fn`` as ``void f(int64, int64)``."""
+    sig = types.void(types.int64, types.int64, types.int64)
+
+    def codegen(context, builder, signature, args):
+        fnty = ir.FunctionType(ir.VoidType(), [ir.IntType(64), ir.IntType(64)])
+        builder.call(builder.inttoptr(args[0], fnty.as_pointer()), [args[1], args[2]])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+_call_void2: Any = intrinsic(_call_void2_typer)
+
+
+def _f64_pointer_typer(typingctx, addr):  # pragma: no cover - compile time
+    """An int64 address as a ``double*``."""
+    sig = types.CPointer(types.float64)(types.int64)
+
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], context.get_value_type(signature.return_type))
+
+    return sig, codegen
+
+
+_f64_pointer: Any = intrinsic(_f64_pointer_typer)
+
+
+@njit(cache=True, error_model="numpy")
+def run_native(n, meta, par, st, ist, glo):  # pragma: no cover - compiled
+    """``n`` physics steps entirely in compiled code.
+
+    ``meta`` (int64, rows ``M_*``) holds the addresses of ``mj_step1``,
+    ``mj_step2``, the model, the data and the data arrays used, and their
+    sizes: few arguments, so the call costs about a microsecond.
+    """
+    qpos = carray(_f64_pointer(meta[M_QPOS]), (meta[M_NQ],))
+    qvel = carray(_f64_pointer(meta[M_QVEL]), (meta[M_NV],))
+    qfrc = carray(_f64_pointer(meta[M_QFRC]), (meta[M_NV],))
+    dt = glo[G_DT]
+    model = meta[M_MODEL]
+    data = meta[M_DATA]
+    rot = np.empty((3, 3))
+    geo = np.empty(8)
+    for _ in range(n):
+        _call_void2(meta[M_STEP1], model, data)
+        _substep(dt, qpos, qvel, qfrc, par, st, ist, glo, rot, geo)
+        _call_void2(meta[M_STEP2], model, data)

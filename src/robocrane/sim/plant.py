@@ -1,0 +1,401 @@
+"""The simulated crane: MuJoCo rigid-body dynamics plus cables, winches and boards.
+
+:class:`SimulatedCrane` builds the plant from any crane model and exposes
+
+* the device interfaces the controller uses — :attr:`~SimulatedCrane.drives`
+  (:class:`~robocrane.sim.drives.SimWinchDrives`),
+  :attr:`~SimulatedCrane.torque_output`, :attr:`~SimulatedCrane.analog` and
+  :attr:`~SimulatedCrane.clock` — which are all the controller may see;
+* ground truth for traces and tests (pose, twist, tensions, unstretched
+  lengths, motor torques, sensor deflection, contact force, time);
+* stepping (:meth:`~SimulatedCrane.step`, :meth:`~SimulatedCrane.advance_to`;
+  the simulated clock's ``sleep_until`` calls the latter), fault injection and
+  an external wrench for tests.
+
+It starts in static equilibrium at the requested pose: the tensions are the
+statics' ``t = −W⁻¹·w`` (:meth:`robocrane.crane.Crane.tensions`) and each
+cable's unstretched length is ``λ = L·EA/(EA + t)``, so those tensions hold
+exactly; the boards hold the current counts with their integrators pre-loaded
+with ``(r/N)·t``, so it hangs still. The cable and winch models are in
+:mod:`robocrane.sim.kernel`, the MuJoCo model in :mod:`robocrane.sim.mjcf`.
+
+Cable mass is not simulated (the statics ignore it too); only the sensor
+plate collides with obstacles (the model gives no payload geometry).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import mujoco
+import numpy as np
+from numpy.typing import ArrayLike
+
+from robocrane.crane import Crane
+from robocrane.devices.clock import SimulatedClock
+from robocrane.devices.interfaces import N_DRIVES, FloatArray
+from robocrane.errors import RobocraneError
+from robocrane.poses import as_pose
+from robocrane.sim import kernel as k
+from robocrane.sim.analog import SimAnalogInputs
+from robocrane.sim.drives import SimTorqueOutput, SimWinchDrives
+from robocrane.sim.faults import Fault, FaultKind, clear, inject
+from robocrane.sim.mjcf import Inertial, build_mjcf, combine, plate_inertial, plate_spec, subtract
+from robocrane.sim.mjlib import addresses, native_steppers
+from robocrane.sim.options import SensorNoise, SimOptions
+from robocrane.sim.servo import BRAKE_FACTOR, tune_servo
+
+
+class SimulatedCrane:
+    """A crane model simulated with MuJoCo, behind the device interfaces.
+
+    Args:
+        crane: the model (any :func:`robocrane.load_crane` result with winches,
+            encoders, limits and a force sensor).
+        payload_mass: payload carried [kg] (None: the model's default payload).
+        payload_com: its centre of mass in {P} [m] (None: the model's).
+        payload_inertia: its inertia about its centre of mass, ``(3, 3)``
+            [kg·m²] (None: the model's, scaled by the mass ratio; a point mass
+            when the model has no payload).
+        pose: initial pose ``T_BP`` (None: home); it must be statically holdable.
+        seed: noise seed (overrides ``options.seed``).
+        noise: sensor noise (overrides ``options.noise``).
+        options: everything else (:class:`~robocrane.sim.options.SimOptions`).
+
+    Raises:
+        RobocraneError: the model lacks a needed section, the pose needs a
+            negative tension, or the sensor plate starts in contact.
+    """
+
+    def __init__(
+        self,
+        crane: Crane,
+        *,
+        payload_mass: float | None = None,
+        payload_com: ArrayLike | None = None,
+        payload_inertia: ArrayLike | None = None,
+        pose: ArrayLike | None = None,
+        seed: int | None = None,
+        noise: SensorNoise | None = None,
+        options: SimOptions | None = None,
+    ) -> None:
+        opts = options or SimOptions()
+        if seed is not None:
+            opts = replace(opts, seed=int(seed))
+        if noise is not None:
+            opts = replace(opts, noise=noise)
+        if crane.winches is None or crane.encoders is None or crane.limits is None:
+            raise RobocraneError(f"model {crane.name!r} needs [winches], [encoders] and [limits] "
+                                 "to be simulated")
+        self.crane = crane
+        self.options = opts
+        self.rng = np.random.default_rng(opts.seed)
+        self.counter_bits = crane.encoders.counter_bits
+        self.dt_s = float(opts.physics_dt_s)
+        if not 0.0 < self.dt_s <= 0.002:
+            raise RobocraneError(f"physics_dt_s must be in (0, 0.002] s, got {self.dt_s}")
+        self._steps = 0
+
+        # -- mass properties and the initial equilibrium -------------------------
+        self.payload_mass_kg, self.payload_com_m, pay_inertia = self._payload(
+            payload_mass, payload_com, payload_inertia)
+        parts = [Inertial(crane.platform.mass_kg, np.asarray(crane.platform.com_m),
+                          np.asarray(crane.platform.inertia_kg_m2))]
+        if self.payload_mass_kg > 0.0:
+            parts.append(Inertial(self.payload_mass_kg, self.payload_com_m, pay_inertia))
+        self.total_inertial = combine(parts)
+        self.plate = plate_spec(crane, opts.plate_mass_kg)
+        body = subtract(self.total_inertial, plate_inertial(self.plate))
+        start = np.array(crane.home if pose is None else as_pose(pose))
+        t0 = crane.tensions(start, self.payload_mass_kg, self.payload_com_m)
+        if np.any(t0 < 0.0):
+            bad = int(np.argmin(t0))
+            raise RobocraneError(f"the cables cannot hold this pose: cable {bad + 1} would need "
+                                 f"{t0[bad]:.1f} N (push); start at a tension-feasible pose")
+        ea = crane.cables.ea_n
+        lengths = crane.cable_lengths(start)
+        lam = lengths * ea / (ea + t0)
+
+        # -- MuJoCo ---------------------------------------------------------------
+        self.mjcf = build_mjcf(crane, body, self.plate, start, timestep_s=self.dt_s,
+                               visual=opts.visual, tendons=opts.tendons)
+        self.model = mujoco.MjModel.from_xml_string(self.mjcf)
+        self.data = mujoco.MjData(self.model)
+        m, d = self.model, self.data
+        self._body = int(m.body("platform").id)
+        self._plate_q = int(m.joint("sensor_plate").qposadr[0])
+        self._plate_body = int(m.body("sensor_plate").id)
+        self._qpos = d.qpos  # views into MuJoCo's buffers, fixed for the data's lifetime
+        self._qvel = d.qvel
+        self._rot9 = np.empty(9)
+        lin, ang = opts.platform_damping
+        m.dof_damping[0:3] = lin
+        m.dof_damping[3:6] = ang
+        mujoco.mj_forward(m, d)
+        if m.nq != 8 or m.nv != 7 or m.jnt_qposadr[0] != 0 or m.jnt_dofadr[0] != 0:
+            raise RobocraneError(f"unexpected MuJoCo model layout (nq {m.nq}, nv {m.nv})")
+        if d.ncon > 0:
+            names = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, int(g))
+                     for c in d.contact[: d.ncon] for g in (c.geom1, c.geom2)}
+            names.discard("sensor_plate")
+            raise RobocraneError(f"the force-sensor plate touches {', '.join(sorted(names))} at "
+                                 "the initial pose; start clear of obstacles")
+
+        # -- kernel state ----------------------------------------------------------
+        enc = crane.encoders
+        self.gains = tune_servo(crane, self.total_inertial.mass_kg, opts.servo_bandwidth_hz)
+        self.params = self._parameters(lam)
+        rn = self.params[k.P_RN]
+        s = np.zeros((k.N_S, N_DRIVES))
+        s[k.S_LAM] = lam
+        s[k.S_ENC] = lengths - crane.cable_lengths(crane.home)
+        s[k.S_T] = t0
+        s[k.S_L] = lengths
+        s[k.S_TAU] = s[k.S_INT] = rn * t0
+        self.state = s
+        ist = np.zeros((k.N_I, N_DRIVES), dtype=np.int64)
+        counts_now = np.floor(enc.counts_per_m * s[k.S_ENC] + 0.5).astype(np.int64)
+        if opts.initial_counts is not None:
+            init = np.asarray(opts.initial_counts, dtype=np.int64)
+            if init.shape != (N_DRIVES,):
+                raise RobocraneError(f"initial_counts must be 6 integers, got {init.shape}")
+            ist[k.I_OFFSET] = init - counts_now
+        ist[k.I_COUNT] = ist[k.I_OFFSET] + counts_now
+        self.istate = ist
+        self.globals = np.zeros(k.N_G)
+        self._faults: set[Fault] = set()
+
+        # -- devices ---------------------------------------------------------------
+        self.drives = SimWinchDrives(self)
+        self.torque_output = SimTorqueOutput(self)
+        self.analog = SimAnalogInputs(self, opts.analog)
+        self.clock = SimulatedClock(self)
+        if opts.drives_enabled:
+            self.drives.enable()
+
+        self.globals[k.G_DT] = self.dt_s
+        steppers = native_steppers()
+        if opts.native is True and steppers is None:
+            raise RobocraneError("native stepping is not available with this MuJoCo build")
+        self._meta: np.ndarray | None = None
+        if steppers is not None and opts.native is not False:
+            self._meta = self._native_meta(steppers)
+
+    def _parameters(self, lam: FloatArray) -> np.ndarray:
+        """The kernel's parameter rows (``kernel.P_*``) from the model and the gains.
+
+        Cable damping: ``c_i = 2·ζ·√((EA/λ_i)·M/6)``, ζ the model's
+        ``damping_ratio`` and M/6 a sixth of platform plus payload.
+        """
+        crane, w, enc, g = self.crane, self.crane.winches, self.crane.encoders, self.gains
+        if w is None or enc is None:
+            raise RobocraneError("the model needs [winches] and [encoders]")
+        ea = crane.cables.ea_n
+        p = np.zeros((k.N_P, N_DRIVES))
+        p[k.P_RN] = w.drum_radius_m / w.gear_ratio
+        p[k.P_J] = w.inertia_kg_m2
+        p[k.P_TC] = w.coulomb_friction_nm
+        p[k.P_B] = w.viscous_friction_nm_s
+        p[k.P_TLIM] = w.torque_limit_nm
+        p[k.P_EA] = ea
+        p[k.P_CD] = 2.0 * crane.cables.damping_ratio * np.sqrt(
+            ea / lam * self.total_inertial.mass_kg / 6.0)
+        p[k.P_CPM] = enc.counts_per_m
+        p[k.P_LAM0] = lam
+        p[k.P_KP] = g.kp_nm_per_m
+        p[k.P_KI] = g.ki_nm_per_m_s
+        p[k.P_KD] = g.kd_nm_s_per_m
+        p[k.P_DALPHA] = self.dt_s / (g.derivative_filter_s + self.dt_s)
+        p[k.P_KVP] = g.kv_nm_s_per_rad
+        p[k.P_KVI] = g.kvi_nm_per_rad
+        p[k.P_BRAKE] = BRAKE_FACTOR * w.torque_limit_nm
+        p[k.P_FERR] = self.options.following_error_limit_m
+        p[k.P_ILIM] = g.integral_limit_nm
+        p[k.P_A:k.P_A + 3] = crane.base_points.T
+        p[k.P_B_PT:k.P_B_PT + 3] = crane.platform_points.T
+        return p
+
+    def _native_meta(self, steppers: tuple[int, int]) -> np.ndarray:
+        """The int64 vector of addresses and sizes :func:`kernel.run_native` reads."""
+        m, d = self.model, self.data
+        meta = np.zeros(k.N_M, dtype=np.int64)
+        mp, dp = addresses(m, d)
+        meta[k.M_STEP1], meta[k.M_STEP2] = steppers
+        meta[k.M_MODEL], meta[k.M_DATA] = mp, dp
+        for row, arr in ((k.M_QPOS, d.qpos), (k.M_QVEL, d.qvel), (k.M_QFRC, d.qfrc_applied)):
+            if not arr.flags.c_contiguous or arr.dtype != np.float64:
+                raise RobocraneError("unexpected MuJoCo array layout")
+            meta[row] = arr.ctypes.data
+        meta[k.M_NQ], meta[k.M_NV] = m.nq, m.nv
+        return meta
+
+    def _payload(
+        self, mass: float | None, com: ArrayLike | None, inertia: ArrayLike | None
+    ) -> tuple[float, FloatArray, FloatArray]:
+        pl = self.crane.payload
+        m = pl.mass_kg if mass is None else float(mass)
+        if not math.isfinite(m) or m < 0.0:
+            raise RobocraneError(f"payload mass must be finite and not negative, got {m}")
+        c = np.array(pl.com_m if com is None else com, dtype=np.float64)
+        if c.shape != (3,) or not np.all(np.isfinite(c)):
+            raise RobocraneError(f"payload centre of mass must be 3 finite numbers, got {c}")
+        if inertia is not None:
+            i = np.array(inertia, dtype=np.float64)
+            if i.shape != (3, 3):
+                raise RobocraneError(f"payload inertia must be (3, 3), got {i.shape}")
+        elif pl.mass_kg > 0.0:
+            i = np.asarray(pl.inertia_kg_m2) * (m / pl.mass_kg)
+        else:
+            i = np.zeros((3, 3))
+        return m, c, i
+
+    # -- time ----------------------------------------------------------------------
+    @property
+    def time_s(self) -> float:
+        """Simulated time since the start [s] (whole physics steps)."""
+        return self._steps * self.dt_s
+
+    @property
+    def native(self) -> bool:
+        """Whether batches of steps run in compiled code (else a Python loop)."""
+        return self._meta is not None
+
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` physics steps (cables, winches, boards, MuJoCo)."""
+        if n <= 0:
+            return
+        if self._meta is not None:
+            k.run_native(np.int64(n), self._meta, self.params, self.state, self.istate,
+                         self.globals)
+        else:
+            m, d = self.model, self.data
+            qpos, qvel, qfrc = d.qpos, d.qvel, d.qfrc_applied
+            for _ in range(n):
+                mujoco.mj_step1(m, d)
+                k.substep(self.dt_s, qpos, qvel, qfrc, self.params, self.state, self.istate,
+                          self.globals)
+                mujoco.mj_step2(m, d)
+        self._steps += n
+
+    def advance_to(self, t_s: float) -> None:
+        """Step until the simulated time reaches ``t_s`` (to the physics step) [s]."""
+        n = math.ceil((t_s - self.time_s) / self.dt_s - 1e-6)
+        self.step(n)
+
+    def default_limits_counts(self, i: int) -> tuple[float, float]:
+        """The model's cable speed and acceleration limits for drive ``i`` [counts/s, /s²]."""
+        lim = self.crane.limits
+        cpm = abs(float(self.params[k.P_CPM, i]))
+        if lim is None:
+            return 0.1 * cpm, 0.1 * cpm
+        return lim.cable_speed_m_s * cpm, lim.cable_accel_m_s2 * cpm
+
+    # -- ground truth ------------------------------------------------------------------
+    def pose(self, out: FloatArray | None = None) -> FloatArray:
+        """Platform pose ``T_BP`` (4×4), into ``out`` when given."""
+        q = self._qpos
+        if out is None:
+            out = np.eye(4)
+        mujoco.mju_quat2Mat(self._rot9, q[3:7])
+        out[:3, :3] = self._rot9.reshape(3, 3)
+        out[:3, 3] = q[0:3]
+        return out
+
+    def twist(self) -> FloatArray:
+        """Platform twist ``(v, ω)`` in {B}: velocity of the platform origin and
+        angular velocity [m/s, rad/s]."""
+        v = self.data.qvel
+        rot = self.pose()[:3, :3]
+        return np.concatenate([v[0:3], rot @ v[3:6]])
+
+    def cable_lengths(self) -> FloatArray:
+        """Geometric cable lengths ``L`` (exit point to attachment point) [m]."""
+        return self.crane.cable_lengths(self.pose())
+
+    def unstretched_lengths(self) -> FloatArray:
+        """Unstretched cable lengths ``λ`` (they follow the drum angles) [m]."""
+        return self.state[k.S_LAM].copy()
+
+    def payout_speeds(self) -> FloatArray:
+        """``λ̇ = (r/N)·ω``: cable paid out per second by each winch [m/s]."""
+        return self.state[k.S_OMEGA] * self.params[k.P_RN]
+
+    def tensions(self, out: FloatArray | None = None) -> FloatArray:
+        """Cable tensions at the current state (the kernel's law), into ``out`` [N]."""
+        if out is None:
+            out = np.empty(N_DRIVES)
+        k.tensions_now(self._qpos, self._qvel, self.params, self.state, self.istate, out)
+        return out
+
+    def motor_torques(self) -> FloatArray:
+        """Motor torques applied in the last step [N·m, hauling in]."""
+        return self.state[k.S_TAU].copy()
+
+    def encoder_lengths(self) -> FloatArray:
+        """Cable past each roller since home, before quantisation [m]."""
+        return self.state[k.S_ENC].copy()
+
+    def sensor_deflection_m(self) -> float:
+        """Force-sensor plate deflection toward the platform [m]."""
+        return -float(self._qpos[self._plate_q])
+
+    def sensor_force_n(self) -> float:
+        """Leaf-spring force ``k·δ`` (what the potentiometer measures) [N]."""
+        return self.plate.stiffness_n_m * self.sensor_deflection_m()
+
+    def contact_force(self) -> FloatArray:
+        """Total contact force of the obstacles on the sensor plate, in {B} [N]
+        (from the contacts of the last step)."""
+        m, d = self.model, self.data
+        total = np.zeros(3)
+        f6 = np.zeros(6)
+        for j in range(d.ncon):
+            c = d.contact[j]
+            b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
+            if self._plate_body not in (b1, b2):
+                continue
+            mujoco.mj_contactForce(m, d, j, f6)
+            frame = np.asarray(c.frame).reshape(3, 3)  # rows: normal, tangents (world)
+            f = frame.T @ f6[:3]  # force on geom2 from geom1 ... sign by body order below
+            total += f if b2 == self._plate_body else -f
+        return total
+
+    def apply_external_wrench(self, wrench: ArrayLike | None) -> None:
+        """Apply a constant wrench ``(f, m)`` on the platform, moment about its
+        origin, in {B} [N, N·m], until changed (``None`` removes it)."""
+        w = np.zeros(6) if wrench is None else np.asarray(wrench, dtype=np.float64)
+        if w.shape != (6,) or not np.all(np.isfinite(w)):
+            raise RobocraneError(f"wrench must be 6 finite numbers, got {w}")
+        self.globals[k.G_WRENCH:k.G_WRENCH + 6] = w
+
+    def statics_tensions(self, pose: ArrayLike | None = None) -> FloatArray:
+        """The statics' tensions for this plant's payload at ``pose`` (default: now) [N]."""
+        return self.crane.tensions(self.pose() if pose is None else pose, self.payload_mass_kg,
+                                   self.payload_com_m)
+
+    # -- faults --------------------------------------------------------------------------
+    @property
+    def faults(self) -> frozenset[Fault]:
+        """The injected faults in effect."""
+        return frozenset(self._faults)
+
+    def inject_fault(self, kind: FaultKind, index: int, *, counts: int = 0) -> Fault:
+        """Inject a fault (:mod:`robocrane.sim.faults` lists the kinds and effects).
+
+        Args:
+            kind: ``"encoder-stuck"``, ``"encoder-jump"``, ``"drive-fault"``,
+                ``"cable-slack"`` or ``"sensor-nan"``.
+            index: cable/drive 0..5, or the A/D channel for ``sensor-nan``.
+            counts: the jump of an ``encoder-jump`` [counts].
+        """
+        f = Fault(kind, int(index), int(counts))
+        if inject(self, f):
+            self._faults.add(f)
+        return f
+
+    def clear_fault(self, kind: FaultKind, index: int) -> None:
+        """End an injected fault's condition (latched drive faults stay until
+        :meth:`~robocrane.sim.drives.SimWinchDrives.reset_faults`)."""
+        clear(self, kind, int(index))
+        self._faults = {f for f in self._faults if not (f.kind == kind and f.index == index)}
