@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Protocol
@@ -62,7 +63,7 @@ _KNOWN_SETTINGS: dict[str, tuple[str, ...]] = {
     "daqp": ("primal_tol", "dual_tol", "zero_tol", "pivot_tol", "progress_tol", "cycle_tol",
              "iter_limit", "eps_prox", "eta_prox", "rho_soft", "rel_subopt", "abs_subopt",
              "sing_tol", "refactor_tol"),
-    "proxqp": ("eps_abs", "eps_rel", "max_iter", "verbose", "check_duality_gap",
+    "proxqp": ("eps_abs", "eps_rel", "max_iter", "max_iter_in", "verbose", "check_duality_gap",
                "eps_duality_gap_abs", "eps_duality_gap_rel"),
     "osqp": ("eps_abs", "eps_rel", "eps_prim_inf", "eps_dual_inf", "max_iter", "polishing",
              "polish_refine_iter", "rho", "sigma", "alpha", "adaptive_rho", "scaling",
@@ -155,7 +156,7 @@ class DaqpSolver:
 
 
 class ProxqpSolver:
-    """proxsuite's dense ProxQP, warm-started from the previous solution."""
+    """proxsuite's dense ProxQP, updated in place (preconditioner refreshed each solve)."""
 
     def __init__(self, settings: dict[str, Any] | None = None) -> None:
         self.name = "proxqp"
@@ -173,7 +174,10 @@ class ProxqpSolver:
         self._qp = proxqp.dense.QP(n, 0, m, True)
         for k, v in self._settings.items():
             setattr(self._qp.settings, k, v)
-        self._qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+        # warm-starting from the previous result stalls (max-iteration failures on
+        # recorded crane QPs once the active set changes); the equality-constrained
+        # initial guess solved all of them
+        self._qp.settings.initial_guess = proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
         self._qp.init(h, g, None, None, c, lower[n:], upper[n:], lower[:n], upper[:n])
         # proxsuite 0.8 can crash when the first call after init is an update: solve once now
         self._qp.solve()
@@ -185,7 +189,7 @@ class ProxqpSolver:
         n = self._n
         t0 = time.perf_counter()
         self._qp.update(H=h, g=g, C=c, l=lower[n:], u=upper[n:], l_box=lower[:n],
-                        u_box=upper[:n])
+                        u_box=upper[:n], update_preconditioner=True)
         self._qp.solve()
         self.solve_time_s = time.perf_counter() - t0
         res = self._qp.results
@@ -200,13 +204,15 @@ class OsqpSolver:
     """OSQP's persistent interface: dense CSC pattern, values updated in place, warm start.
 
     OSQP's default tolerances let constraints slip by ~1e-2; the defaults here
-    are tightened (1e-7) with polishing on, and the controller re-checks the
-    result exactly anyway. The variable bounds become identity rows on top of C.
+    are tightened (1e-8), and the controller re-checks the result exactly
+    anyway. Polishing is off: OSQP 1.x prints a line to stdout on every solve
+    whose polish finds no active set, which has no place in a control cycle.
+    The variable bounds become identity rows on top of C.
     """
 
     def __init__(self, settings: dict[str, Any] | None = None) -> None:
         self.name = "osqp"
-        self._settings = {"eps_abs": 1e-7, "eps_rel": 1e-7, "polishing": True,
+        self._settings = {"eps_abs": 1e-8, "eps_rel": 1e-8, "polishing": False,
                           "warm_starting": True, "verbose": False, "max_iter": 20000,
                           **(settings or {})}
         self.x = np.zeros(0)
@@ -248,7 +254,7 @@ class OsqpSolver:
         self._fill(h, c)
         t0 = time.perf_counter()
         self._solver.update(q=g, l=lower, u=upper, Px=self._px, Ax=self._ax.ravel())
-        res = self._solver.solve()
+        res = self._solver.solve(raise_error=False)
         self.solve_time_s = time.perf_counter() - t0
         self.iterations = int(res.info.iter)
         if res.info.status_val not in (1, 2) or res.x is None or not np.all(np.isfinite(res.x)):
@@ -286,8 +292,11 @@ class RebuildSolver:
         big_g = np.vstack([c[fin_hi], -c[fin_lo]])
         big_h = np.concatenate([hi[fin_hi], -lo[fin_lo]])
         t0 = time.perf_counter()
-        x = qpsolvers.solve_qp(h, g, big_g, big_h, lb=lower[:n], ub=np.minimum(upper[:n], 1e9),
-                               solver=self._solver, **self._settings)
+        with warnings.catch_warnings():  # qpsolvers warns about dense input on every call
+            warnings.simplefilter("ignore")
+            x = qpsolvers.solve_qp(h, g, big_g, big_h, lb=lower[:n],
+                                   ub=np.minimum(upper[:n], 1e9), solver=self._solver,
+                                   **self._settings)
         self.solve_time_s = time.perf_counter() - t0
         if x is None or not np.all(np.isfinite(x)):
             return STATUS_FAILED
