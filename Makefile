@@ -13,7 +13,7 @@ STAMP  := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[sim,dask,dev]'
+	$(PY) -m pip install --quiet -e '.[canopen,dask,dev]'
 	touch $(STAMP)
 
 setup: $(STAMP)

@@ -100,8 +100,8 @@ def test_installed_script_runs() -> None:
 
 
 @pytest.mark.slow
-def test_demo_writes_outputs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    code, out, _ = _run(capsys, "demo", "--out", str(tmp_path), "--json")
+def test_kinematics_demo_writes_outputs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = _run(capsys, "demo", "--kind", "kinematics", "--out", str(tmp_path), "--json")
     summary = json.loads(out)
     assert code == 0 and summary["all_feasible"]
     assert summary["fk_max_position_error_m"] < 1e-9
@@ -110,6 +110,20 @@ def test_demo_writes_outputs(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     data = json.loads((tmp_path / "demo.json").read_text())
     assert len(data["tensions_n"]) == summary["points"]
     assert min(map(min, data["tensions_n"])) == pytest.approx(summary["min_tension_n"])
+
+
+@pytest.mark.slow
+def test_teleop_demo(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The README's main job: moves in each frame, a force-controlled touch-down, a stop."""
+    code, out, _ = _run(capsys, "demo", "--out", str(tmp_path), "--json")
+    s = json.loads(out)
+    assert code == 0, s
+    assert s["tensions_within_limits"] and not s["faults"] and s["final_mode"] == "stopped"
+    assert {"rate", "force", "stopped"} <= set(s["modes"])
+    assert abs(s["force_settled_mean_n"] - s["force_setpoint_n"]) < 0.05 * s["force_setpoint_n"]
+    png = tmp_path / "teleop.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+    assert json.loads((tmp_path / "teleop.json").read_text())["cycles"] == s["cycles"]
 
 
 def test_bench_quick_runs(capsys: pytest.CaptureFixture[str]) -> None:

@@ -4,6 +4,8 @@ cable-suspended Stewart-platform cranes (the NIST Robot Crane).
 Conventions (frames, units, signs) are in the README's "Conventions" section.
 """
 
+from typing import TYPE_CHECKING
+
 from robocrane.crane import Crane, StewartJoystick
 from robocrane.errors import (
     ConfigError,
@@ -48,3 +50,18 @@ __all__ = [
     "poses_from_xyzrpy",
     "xyzrpy_from_pose",
 ]
+
+
+if TYPE_CHECKING:
+    from robocrane.control.simulate import simulate
+else:
+
+    def simulate(*args, **kwargs):
+        """Run the controller on the simulated crane (:func:`robocrane.control.simulate.simulate`;
+        imported on first use so ``import robocrane`` stays light)."""
+        from robocrane.control.simulate import simulate as _simulate
+
+        return _simulate(*args, **kwargs)
+
+
+__all__ += ["simulate"]

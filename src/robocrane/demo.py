@@ -172,7 +172,7 @@ def run_demo(model: str, out: str | Path, *, json_output: bool = False,
 
 
 #: the teleoperation script: (t [s], kind, value), see robocrane.control.simulate
-TELEOP_START = (0.6, -0.3, 4.6, 0.0, 0.0, 0.0)
+TELEOP_START = (0.6, -0.3, 4.72, 0.0, 0.0, 0.0)
 TELEOP_SCRIPT: list[tuple[float, str, object]] = [
     (0.0, "button", "servo"),
     (0.0, "button", 3), (0.1, "button", 3), (0.2, "button", 3),  # rate up to 0.8
@@ -188,12 +188,12 @@ TELEOP_SCRIPT: list[tuple[float, str, object]] = [
     (10.0, "input", [0.8, 0.0, 0.0, 0.0, 0.0, 0.0]),           # back over the table
     (12.0, "input", [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
     (12.5, "button", 6),                                       # force control: touch down
-    (19.0, "button", 6),                                       # force control off
-    (19.2, "input", [0.0, 0.0, -0.8, 0.0, 0.0, 0.0]),          # lift off (Z is down)
-    (21.0, "input", [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
-    (21.5, "button", "stop"),
+    (20.0, "button", 6),                                       # force control off
+    (20.2, "input", [0.0, 0.0, -0.8, 0.0, 0.0, 0.0]),          # lift off (Z is down)
+    (21.7, "input", [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
+    (22.2, "button", "stop"),
 ]
-TELEOP_DURATION_S = 22.0
+TELEOP_DURATION_S = 22.5
 TELEOP_PAYLOAD_KG = 150.0
 
 
@@ -215,7 +215,8 @@ def run_teleop_demo(model: str, out: str | Path, *, json_output: bool = False,
     _plot_teleop(crane, tr, png)
     s = tr.summary()
     force_mode = tr.mode == "force"
-    settled = force_mode & (tr.t > tr.t[force_mode][0] + 3.0) if force_mode.any() else force_mode
+    # the last 1.5 s of force control
+    settled = force_mode & (tr.t > tr.t[force_mode][-1] - 1.5) if force_mode.any() else force_mode
     s.update(
         model=crane.name, payload_kg=TELEOP_PAYLOAD_KG, plot=str(png),
         data=str(out_dir / "teleop.json"),

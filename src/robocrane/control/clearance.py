@@ -99,6 +99,15 @@ class ClearanceModel:
             self.bodies.append(_Body(f"cable {i + 1}", coal.Capsule(CABLE_RADIUS_M, 1.0), 1,
                                      np.array([float(i)]), 0.0))
         self._n_fixed = sum(1 for b in self.bodies if b.kind == 0)
+        # world-aligned bounding boxes of the obstacles, and how far platform-fixed
+        # bodies reach from the platform origin
+        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        boxes = [o.pose[:3, 3] + (corners * o.half_extents_m) @ o.pose[:3, :3].T
+                 for o in crane.obstacles]
+        self._obs_lo = np.array([b.min(axis=0) for b in boxes]).reshape(-1, 3)
+        self._obs_hi = np.array([b.max(axis=0) for b in boxes]).reshape(-1, 3)
+        self._platform_reach = max(float(np.linalg.norm(b.local)) + b.radius
+                                   for b in self.bodies[: self._n_fixed])
         self._query = np.empty((self._n_fixed + 6 * CABLE_SPHERES, 3))
         self._query_r = np.empty(len(self._query))
         self._query_r[: self._n_fixed] = [b.radius for b in self.bodies[: self._n_fixed]]
@@ -119,6 +128,14 @@ class ClearanceModel:
             return 0
         attach = p + self.crane.platform_points @ rot.T  # (6, 3)
         exits = self.crane.base_points
+        # cheapest test first: the crane's bounding box (exits, attachments, platform body)
+        # against each obstacle's bounding box; most cycles end here
+        reach = self._platform_reach
+        lo = np.minimum(np.minimum(exits.min(axis=0), attach.min(axis=0)), p - reach)
+        hi = np.maximum(np.maximum(exits.max(axis=0), attach.max(axis=0)), p + reach)
+        gap = np.maximum(np.maximum(self._obs_lo - hi, lo - self._obs_hi), 0.0)
+        if float(np.sqrt((gap * gap).sum(axis=1)).min()) > self.horizon_m:
+            return 0
         # broad phase, vectorised: spheres covering each body (cables as CABLE_SPHERES
         # spheres each) against each obstacle's bounding box (exact point-to-box distance)
         n_fixed = self._n_fixed

@@ -69,6 +69,11 @@ from robocrane.poses import log_so3
 
 FloatArray = NDArray[np.float64]
 
+BOARD_SPEED_FACTOR = 1.5
+"""Servo-board trapezoid speed limit relative to the model's cable speed limit."""
+BOARD_ACCEL_FACTOR = 8.0
+"""Servo-board trapezoid acceleration limit relative to the model's (the jerk-limited
+profile is already within the model's limits; the board must not lag it)."""
 TENSION_KP = 0.5
 """Proportional gain of the load-cell tension loop (torque paths) [N/N]."""
 TENSION_KI_1_S = 20.0
@@ -218,6 +223,8 @@ class Controller:
         self.viscous = np.array(s.friction_viscous_nm_s or w.viscous_friction_nm_s,
                                 dtype=np.float64)
         self._alloc()
+        self.board_v_counts = np.abs(self.cpm) * (lim.cable_speed_m_s * BOARD_SPEED_FACTOR)
+        self.board_a_counts = np.abs(self.cpm) * (lim.cable_accel_m_s2 * BOARD_ACCEL_FACTOR)
         self.status = StepStatus(rate=s.rate)
         self._started = False
 
@@ -352,26 +359,28 @@ class Controller:
                 fz = (v - fs.offset_v) / fs.scale_v_per_m * fs.stiffness_n_m if fs else v
         st.force_z_n = fz
         if len(self.cells):
-            np.subtract(self.analog_buf[self.cells], dev.load_cell_offset_v, out=self.t_meas)
+            np.take(self.analog_buf, self.cells, out=self.t_meas)
+            self.t_meas -= dev.load_cell_offset_v
             self.t_meas /= dev.load_cell_scale_v_per_n
         op = dev.operator.read()
         stale = op.stale or (st.t_s - op.t_s) > self.settings.operator_timeout_s
         st.stale_input = stale
         ds = dev.drives.status(self.drive_status)
-        t1 = clock()
-        st.timings_s[0] = t1 - t0
         mode = self.mode.mode
         if mode not in (Mode.FAULT, Mode.STOPPED):
             if not math.isfinite(jump) or jump > self.settings.encoder_jump_m:
                 self._fault(f"encoder jump of {jump:.3f} m in one cycle")
             elif not (math.isfinite(fz) and abs(fz) < self.settings.force_range_n):
                 self._fault(f"contact-force reading out of range ({fz})")
-            elif ds.any_fault and mode != Mode.OFF:  # disabled drives may report old faults
+            elif mode != Mode.OFF and ds.fault_flags.any() and ds.any_fault:
+                # (disabled drives may report old faults; they are reset on servo-on)
                 self._fault("drive fault: " + "; ".join(ds.describe()))
-            elif not np.all(np.isfinite(op.axes)):
+            elif not math.isfinite(float(op.axes.sum())):
                 self._fault("operator input is not finite")
             elif len(self.cells) and not math.isfinite(float(self.t_meas.sum())):
                 self._fault("a load-cell reading is not finite")
+        t1 = clock()
+        st.timings_s[0] = t1 - t0
         # 2. estimate
         status, iters, resid = self.crane.forward_kinematics_into(
             self.lengths_meas, self.pose_guess, self.pose_est, 1e-10, 20)
@@ -549,14 +558,13 @@ class Controller:
         dev = self.devices
         out = self.settings.output
         if out == "position":
+            # the boards' own trapezoid limits sit above the profile's so they follow it
             self._setpoint_counts(prof.position)
-            np.multiply(np.abs(self.cpm), self.lim.cable_speed_m_s * 1.5, out=self.v_counts)
-            np.multiply(np.abs(self.cpm), self.lim.cable_accel_m_s2 * 8.0, out=self.a_counts)
-            dev.drives.command_position(self.setpoint_counts, self.v_counts, self.a_counts)
+            dev.drives.command_position(self.setpoint_counts, self.board_v_counts,
+                                        self.board_a_counts)
         elif out == "velocity":
             np.multiply(prof.velocity, self.cpm, out=self.v_counts)
-            np.multiply(np.abs(self.cpm), self.lim.cable_accel_m_s2 * 8.0, out=self.a_counts)
-            dev.drives.command_velocity_profile(self.v_counts, self.a_counts)
+            dev.drives.command_velocity_profile(self.v_counts, self.board_a_counts)
         else:
             self._torque_output(prof.position, prof.velocity, prof.acceleration)
 

@@ -44,6 +44,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from robocrane.control.kernels import active_mask
 from robocrane.control.solvers import INF, QPSolver
 
 FloatArray = NDArray[np.float64]
@@ -200,6 +201,4 @@ class TwistQP:
 
     def active_groups(self, tol: float = 1e-7) -> int:
         """Bit mask of the constraint groups (:data:`GROUPS`) active at the solution."""
-        from robocrane.control.kernels import active_mask
-
         return int(active_mask(self.c, self.l, self.u, self.x, INF, tol, 6, ROW_CLEARANCE))
