@@ -59,6 +59,7 @@ from robocrane.crane import Crane
 from robocrane.devices.interfaces import (
     AnalogInputs,
     Clock,
+    DriveMode,
     DriveStatus,
     OperatorInputDevice,
     TorqueOutput,
@@ -69,6 +70,9 @@ from robocrane.poses import log_so3
 
 FloatArray = NDArray[np.float64]
 
+STOP_TIMEOUT_S = 3.0
+"""After stop or servo-off, the drives are disabled once the synchronised halt has
+brought all six to rest, or after this long at the latest [s]."""
 BOARD_SPEED_FACTOR = 1.5
 """Servo-board trapezoid speed limit relative to the model's cable speed limit."""
 BOARD_ACCEL_FACTOR = 8.0
@@ -278,6 +282,7 @@ class Controller:
         self.e6 = z6()
         self._tension_qp: DaqpSolver | None = None
         self.tau_int = np.zeros(6)
+        self._disable_at: float | None = None
         self.t_int = np.zeros(6)
         self.t_meas = np.full(6, np.nan)
         self.t_lo_est = np.zeros(6)
@@ -675,6 +680,13 @@ class Controller:
             np.clip(np.linalg.solve(self.w_mat, w_des), self.t_lo, self.t_hi, out=self.tens_des)
 
     def _idle_outputs(self, st: StepStatus) -> None:
+        if self._disable_at is not None:
+            ds = self.drive_status
+            halted = bool(np.all(ds.trajectory_complete)) and bool(np.all(
+                (ds.mode == int(DriveMode.HALT)) | (ds.mode == int(DriveMode.OFF))))
+            if halted or st.t_s >= self._disable_at:
+                self.devices.drives.disable()
+                self._disable_at = None
         st.step_fraction = 0.0
         st.active = 0
         self.xi[:] = 0.0
@@ -712,6 +724,7 @@ class Controller:
             self.lspeed_prev[:] = 0.0
             self.tau_int[:] = 0.0
             self.t_int[:] = 0.0
+            self._disable_at = None
             d.reset_faults()
             d.enable()
             self.halted = False
@@ -727,10 +740,10 @@ class Controller:
         if self.settings.output == "torque" and now in (Mode.RATE, Mode.FORCE, Mode.HOME):
             d.select_torque_path()
         if now in (Mode.OFF, Mode.STOPPED):
-            try:
-                d.halt_all()
-            finally:
-                d.disable()
+            # the seed's termination: bring all six to rest together first, then remove
+            # torque (braking a moving drum jolts the platform and can slacken a cable)
+            d.halt_all()
+            self._disable_at = self.devices.clock.now() + STOP_TIMEOUT_S
 
 
 def _signed(raw: NDArray[np.int64], bits: int) -> NDArray[np.int64]:
