@@ -23,6 +23,7 @@ import coal
 import numpy as np
 from numpy.typing import NDArray
 
+from robocrane.control.kernels import crane_box_gap
 from robocrane.crane import Crane
 
 FloatArray = NDArray[np.float64]
@@ -126,16 +127,13 @@ class ClearanceModel:
         n_obs = len(self.obstacles)
         if n_obs == 0:
             return 0
-        attach = p + self.crane.platform_points @ rot.T  # (6, 3)
-        exits = self.crane.base_points
         # cheapest test first: the crane's bounding box (exits, attachments, platform body)
         # against each obstacle's bounding box; most cycles end here
-        reach = self._platform_reach
-        lo = np.minimum(np.minimum(exits.min(axis=0), attach.min(axis=0)), p - reach)
-        hi = np.maximum(np.maximum(exits.max(axis=0), attach.max(axis=0)), p + reach)
-        gap = np.maximum(np.maximum(self._obs_lo - hi, lo - self._obs_hi), 0.0)
-        if float(np.sqrt((gap * gap).sum(axis=1)).min()) > self.horizon_m:
+        if crane_box_gap(pose, self.crane.base_points, self.crane.platform_points,
+                         self._platform_reach, self._obs_lo, self._obs_hi) > self.horizon_m:
             return 0
+        attach = p + self.crane.platform_points @ rot.T  # (6, 3)
+        exits = self.crane.base_points
         # broad phase, vectorised: spheres covering each body (cables as CABLE_SPHERES
         # spheres each) against each obstacle's bounding box (exact point-to-box distance)
         n_fixed = self._n_fixed

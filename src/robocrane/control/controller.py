@@ -45,7 +45,7 @@ from robocrane.control.commands import (
 from robocrane.control.compensation import OMEGA_EPS_RAD_S, compensation_torques
 from robocrane.control.modes import MODE_NAMES, Mode, ModeState
 from robocrane.control.profiles import PROFILE_ERROR, WinchProfiles
-from robocrane.control.qp import GROUPS, MAX_CLEARANCE_ROWS, TwistQP, fill_qp
+from robocrane.control.qp import GROUPS, MAX_CLEARANCE_ROWS, P_CLEARANCE, TwistQP, fill_qp
 from robocrane.control.settings import ControllerSettings
 from robocrane.control.solvers import (
     INF,
@@ -227,6 +227,11 @@ class Controller:
         self.viscous = np.array(s.friction_viscous_nm_s or w.viscous_friction_nm_s,
                                 dtype=np.float64)
         self._alloc()
+        self.qp_params = np.array([
+            s.qp.smoothness, s.qp.slack, s.qp.regularisation, s.qp.damper_gain, self.dt,
+            self.t_lo, self.t_hi, lim.cable_speed_m_s, lim.cable_accel_m_s2,
+            crane.safety.min_plane_distance_m, s.clearance_m, lim.platform_speed_m_s,
+            lim.platform_angular_speed_rad_s, s.qp.direction_weight])
         self.board_v_counts = np.abs(self.cpm) * (lim.cable_speed_m_s * BOARD_SPEED_FACTOR)
         self.board_a_counts = np.abs(self.cpm) * (lim.cable_accel_m_s2 * BOARD_ACCEL_FACTOR)
         self.status = StepStatus(rate=s.rate)
@@ -288,6 +293,12 @@ class Controller:
         self.t_lo_est = np.zeros(6)
         self.t_hi_est = np.zeros(6)
         self.cells = np.array(self.devices.load_cell_channels, dtype=np.int64)
+        fs = self.crane.force_sensor
+        fc = self.devices.force_channel
+        self._fs_channel = -1 if fc is None or fs is None else int(fc)
+        self._fs_offset = fs.offset_v if fs else 0.0
+        self._fs_scale = fs.scale_v_per_m if fs else 1.0
+        self._fs_stiffness = fs.stiffness_n_m if fs else 0.0
         self.auto_twist: FloatArray | None = None
 
     # -- lifecycle ---------------------------------------------------------------
@@ -358,15 +369,11 @@ class Controller:
         fz = 0.0
         if dev.analog is not None:
             dev.analog.read(self.analog_buf)
-            if dev.force_channel is not None:
-                fs = self.crane.force_sensor
-                v = float(self.analog_buf[dev.force_channel])
-                fz = (v - fs.offset_v) / fs.scale_v_per_m * fs.stiffness_n_m if fs else v
+            fz = kernels.analog_sense(self.analog_buf, self._fs_channel, self._fs_offset,
+                                      self._fs_scale, self._fs_stiffness, self.cells,
+                                      dev.load_cell_offset_v, dev.load_cell_scale_v_per_n,
+                                      self.t_meas)
         st.force_z_n = fz
-        if len(self.cells):
-            np.take(self.analog_buf, self.cells, out=self.t_meas)
-            self.t_meas -= dev.load_cell_offset_v
-            self.t_meas /= dev.load_cell_scale_v_per_n
         op = dev.operator.read()
         stale = op.stale or (st.t_s - op.t_s) > self.settings.operator_timeout_s
         st.stale_input = stale
@@ -430,7 +437,6 @@ class Controller:
         kernels.plane_rows(self.pose_cmd, c.platform_points, self.plane_n, self.plane_d,
                            self.attach_r, self.plane_dist)
         self._clearance(mode)
-        lim = self.lim
         s = self.settings
         q = self.qp
         if len(self.cells):  # limits act on whichever of statics and load cell is nearer
@@ -439,15 +445,11 @@ class Controller:
         else:
             self.t_lo_est[:] = self.tensions_cmd
             self.t_hi_est[:] = self.tensions_cmd
+        self.qp_params[P_CLEARANCE] = self._clearance_target(mode)
         fill_qp(q.h, q.g, q.c, q.l, q.u, q.lb, q.ub, self.w_mat, self.t_lo_est, self.t_hi_est,
-                self.j_t,
-                self.attach_r, self.plane_n, self.plane_dist, self.xi_des, self.xi_prev,
-                self.lspeed_prev, self.clear_grad, self.clear_d, self.n_clear, self.weights,
-                s.qp.smoothness, s.qp.slack, s.qp.regularisation, s.qp.damper_gain, dt,
-                self.t_lo, self.t_hi, lim.cable_speed_m_s, lim.cable_accel_m_s2,
-                c.safety.min_plane_distance_m, self._clearance_target(mode),
-                lim.platform_speed_m_s, lim.platform_angular_speed_rad_s,
-                s.qp.direction_weight)
+                self.j_t, self.attach_r, self.plane_n, self.plane_dist, self.xi_des,
+                self.xi_prev, self.lspeed_prev, self.clear_grad, self.clear_d, self.n_clear,
+                self.weights, self.qp_params)
         if self.qp_log is not None:  # recording for the solver comparison (off by default)
             self.qp_log.append((q.h.copy(), q.g.copy(), q.c.copy(), q.lower.copy(),
                                 q.upper.copy()))

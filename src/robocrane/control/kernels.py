@@ -239,3 +239,48 @@ def plane_rows(pose, b, plane_n, plane_d, attach_r, dist):  # pragma: no cover -
             attach_r[i, r] = v
             s += plane_n[r] * (pose[r, 3] + v)
         dist[i] = s - plane_d
+
+
+@njit(cache=True)
+def analog_sense(volts, force_channel, offset_v, scale_v_per_m, stiffness_n_m, cells,
+                 cell_offset_v, cell_scale_v_per_n, t_meas):  # pragma: no cover - compiled
+    """A/D stage: the contact force [N] (``force_channel < 0``: none) and the load-cell
+    tensions into ``t_meas`` [N]. Returns the force."""
+    fz = 0.0
+    if force_channel >= 0:
+        fz = (volts[force_channel] - offset_v) / scale_v_per_m * stiffness_n_m
+    for i in range(cells.shape[0]):
+        t_meas[i] = (volts[cells[i]] - cell_offset_v) / cell_scale_v_per_n
+    return fz
+
+
+@njit(cache=True)
+def crane_box_gap(pose, a, b, reach, obs_lo, obs_hi):  # pragma: no cover - compiled
+    """Smallest distance between the crane's bounding box (exit points, attachment
+    points, the platform body within ``reach`` of its origin) and any obstacle box [m]."""
+    lo0 = pose[0, 3] - reach
+    lo1 = pose[1, 3] - reach
+    lo2 = pose[2, 3] - reach
+    hi0 = pose[0, 3] + reach
+    hi1 = pose[1, 3] + reach
+    hi2 = pose[2, 3] + reach
+    for i in range(6):
+        for r in range(3):
+            x = pose[r, 3] + pose[r, 0] * b[i, 0] + pose[r, 1] * b[i, 1] + pose[r, 2] * b[i, 2]
+            for v in (x, a[i, r]):
+                if r == 0:
+                    lo0 = min(lo0, v)
+                    hi0 = max(hi0, v)
+                elif r == 1:
+                    lo1 = min(lo1, v)
+                    hi1 = max(hi1, v)
+                else:
+                    lo2 = min(lo2, v)
+                    hi2 = max(hi2, v)
+    best = math.inf
+    for k in range(obs_lo.shape[0]):
+        g0 = max(obs_lo[k, 0] - hi0, lo0 - obs_hi[k, 0], 0.0)
+        g1 = max(obs_lo[k, 1] - hi1, lo1 - obs_hi[k, 1], 0.0)
+        g2 = max(obs_lo[k, 2] - hi2, lo2 - obs_hi[k, 2], 0.0)
+        best = min(best, math.sqrt(g0 * g0 + g1 * g1 + g2 * g2))
+    return best

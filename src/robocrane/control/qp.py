@@ -86,16 +86,37 @@ class QPWeights:
     direction_weight: float = 100.0
 
 
+PARAMS = ("smoothness", "slack", "regularisation", "damper_gain", "dt", "t_lo", "t_hi",
+          "cable_speed", "cable_accel", "min_plane_distance", "clearance", "platform_speed",
+          "platform_angular_speed", "direction_weight")
+"""The scalars :func:`fill_qp` reads from its ``params`` array, in order."""
+P_CLEARANCE = 10
+
+
 @njit(cache=True)
 def fill_qp(h, g, c, l, u, lb, ub,  # outputs  # pragma: no cover - compiled
             w_mat, t_lo_est, t_hi_est, j_t, attach_r, plane_n, plane_d, xi_des, xi_prev,
-            lspeed_prev, clear_grad, clear_d, n_clear, weights, mu, rho, eps, gamma, dt, t_lo, t_hi,
-            v_cable, a_cable, d_min, d_safe, v_plat, w_plat, w_perp):
+            lspeed_prev, clear_grad, clear_d, n_clear, weights, params):
     """Write the QP of the module docstring into preallocated arrays (no allocation).
 
     ``t_lo_est``/``t_hi_est`` are the tension estimates the lower/upper limits act
     on (the statics at the commanded pose, or the nearer of statics and load cell).
+    ``params`` packs the scalars (:data:`PARAMS`).
     """
+    mu = params[0]
+    rho = params[1]
+    eps = params[2]
+    gamma = params[3]
+    dt = params[4]
+    t_lo = params[5]
+    t_hi = params[6]
+    v_cable = params[7]
+    a_cable = params[8]
+    d_min = params[9]
+    d_safe = params[10]
+    v_plat = params[11]
+    w_plat = params[12]
+    w_perp = params[13]
     for i in range(N_VARS):
         g[i] = 0.0
         for j in range(N_VARS):

@@ -49,6 +49,9 @@ FloatArray = NDArray[np.float64]
 BUTTON_PRESS_S = 0.05
 """How long a scripted joystick button stays pressed [s]."""
 
+OPERATOR_PACKET_S = 0.01
+"""The scripted operator device reports like a joystick streaming at 100 Hz [s]."""
+
 EVENT_KINDS = ("button", "frame", "input", "wrench", "fault", "clear-fault")
 
 
@@ -257,7 +260,8 @@ def simulate(
                 pressed[v] = t + BUTTON_PRESS_S
         buttons = sorted(b for b, until in pressed.items() if until > m + 1e-12)
         steps.append((m, axes, buttons))
-    operator = ScriptedOperatorInput(steps, sim.clock, timeout_s=settings.operator_timeout_s)
+    operator = ScriptedOperatorInput(steps, sim.clock, timeout_s=settings.operator_timeout_s,
+                                     packet_period_s=OPERATOR_PACKET_S)
     analog = profile.analog
     devices = Devices(drives=sim.drives, operator=operator, clock=sim.clock,
                       torque=sim.torque_output, analog=sim.analog,

@@ -120,6 +120,8 @@ class ScriptedOperatorInput:
                 live = i
             last_live.append(live)
         self._last_live = last_live
+        self._cache_key: tuple[int, float, bool] | None = None
+        self._cache = OperatorInput.idle(-math.inf)
 
     @classmethod
     def from_records(
@@ -159,8 +161,12 @@ class ScriptedOperatorInput:
             if self.packet_period_s > 0.0:
                 n = math.floor((rel - step.t_s) / self.packet_period_s)
                 t_packet = self.origin_s + step.t_s + n * self.packet_period_s
-            return OperatorInput(t_packet, step.axes, step.buttons,
-                                 now - t_packet > self.timeout_s)
+            stale = now - t_packet > self.timeout_s
+            key = (k, t_packet, stale)
+            if key != self._cache_key:  # a new packet (readings are immutable: reuse them)
+                self._cache_key = key
+                self._cache = OperatorInput(t_packet, step.axes, step.buttons, stale)
+            return self._cache
         # dropout: the last packet was sent when the dropout began
         live = self._last_live[k]
         t_last = self.origin_s + step.t_s
