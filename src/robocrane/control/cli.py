@@ -1,0 +1,149 @@
+"""Command-line verbs of the controller: ``simulate``, ``servo`` and ``friction``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from robocrane.errors import RobocraneError
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from robocrane.control.scenario import load_scenario, run_scenario, save_trace
+
+    sc = load_scenario(args.scenario)
+    tr, summary, failed = run_scenario(sc)
+    out = Path(args.out) if args.out else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        save_trace(tr, out / "trace.npz")
+        (out / "summary.json").write_text(json.dumps(summary, indent=1))
+        summary["trace"] = str(out / "trace.npz")
+    summary["passed"] = not failed
+    summary["failed"] = failed
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"{sc.source}: {summary['cycles']} cycles, {summary['duration_s']:.2f} s simulated")
+        for e in summary["events"]:
+            print("  " + e)
+        print(f"tensions {summary['min_tension_n']:.0f}..{summary['max_tension_n']:.0f} N, "
+              f"smallest margin {summary['min_margin_n']:.0f} N, final mode "
+              f"{summary['final_mode']}, cycle median {summary['cycle_median_us']:.0f} us")
+        for f in failed:
+            print(f"FAILED: {f}")
+        if not failed and sc.expect:
+            print("all expectations met")
+    return 1 if failed else 0
+
+
+def _open(args: argparse.Namespace) -> tuple[Any, Any, Any]:
+    from robocrane.control.controller import Controller
+    from robocrane.control.simulate import settings_from_profile
+    from robocrane.devices.open import open_devices
+    from robocrane.hwprofile import load_hw_profile
+    from robocrane.model import load_crane
+
+    crane = load_crane(args.model)
+    profile = load_hw_profile(args.hw)
+    devices = open_devices(profile, crane, payload_mass=args.payload)
+    settings = settings_from_profile(profile, crane)
+    ctl = Controller(crane, devices, args.solver, settings, args.payload)
+    return crane, profile, ctl
+
+
+def _cmd_servo(args: argparse.Namespace) -> int:
+    """Drop-in servo mode: the controller runs on whatever devices the profile names."""
+    _crane, profile, ctl = _open(args)
+    clock = ctl.devices.clock
+    ctl.start()
+    if args.servo_on:
+        ctl.command("servo")
+    dt = ctl.dt
+    t_next = clock.now()
+    t_end = None if args.duration is None else t_next + args.duration
+    last_print = -1.0
+    print(f"robocrane servo: {profile.name} ({profile.source}), period {dt * 1000:.1f} ms; "
+          "Ctrl-C stops (zero commands, drives disabled)", file=sys.stderr)
+    try:
+        while t_end is None or t_next < t_end:
+            st = ctl.step()
+            now = clock.now()
+            if now - last_print >= 1.0:
+                last_print = now
+                print(json.dumps({k: v for k, v in st.as_dict().items() if k != "timings_us"})
+                      if args.json else
+                      f"{now:9.2f} s  {st.mode.name.lower():9s} rate {st.rate:.1f}  margin "
+                      f"{st.min_margin_n:8.0f} N  {st.fault}", flush=True)
+            t_next += dt
+            clock.sleep_until(t_next)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        ctl.command("stop")
+        for _ in range(int(3.0 / dt)):  # let the synchronised halt finish, then disable
+            ctl.step()
+            t_next += dt
+            clock.sleep_until(t_next)
+    return 0
+
+
+def _cmd_friction(args: argparse.Namespace) -> int:
+    from robocrane.control.identification import run_friction_experiment, write_calibration
+
+    _crane, profile, ctl = _open(args)
+    ctl.start()
+    t0 = time.perf_counter()
+    res = run_friction_experiment(ctl)
+    data = res.as_dict()
+    data["wall_s"] = time.perf_counter() - t0
+    if args.write:
+        write_calibration(profile.source, res, args.note)
+        data["written_to"] = profile.source
+    if args.json:
+        print(json.dumps(data))
+    else:
+        for i in range(6):
+            print(f"winch {i + 1}: Coulomb {res.coulomb_nm[i]:.4f} N·m, viscous "
+                  f"{res.viscous_nm_s[i]:.5f} N·m·s (rms {res.rms_nm[i]:.4f} N·m)")
+        if args.write:
+            print(f"calibration written to {profile.source}")
+    return 0
+
+
+def register(sub: Any) -> None:
+    """Add the controller's verbs to the ``robocrane`` command line."""
+    sp = sub.add_parser("simulate", help="run a scenario file on the simulated crane",
+                        description="run a scenario file (TOML) on the simulated crane")
+    sp.add_argument("scenario")
+    sp.add_argument("--out", default=None, help="directory for trace.npz and summary.json")
+    sp.add_argument("--json", action="store_true")
+    sp.set_defaults(func=_cmd_simulate)
+
+    for name, func, help_ in (
+        ("servo", _cmd_servo, "drop-in servo mode: run the controller on the profile's devices"),
+        ("friction", _cmd_friction, "run the automatic friction experiment"),
+    ):
+        sp = sub.add_parser(name, help=help_, description=help_)
+        sp.add_argument("--hw", default="sim", help="hardware profile (hw/NAME.toml or a path)")
+        sp.add_argument("--model", default="nist-large")
+        sp.add_argument("--payload", type=float, default=0.0, metavar="KG")
+        sp.add_argument("--solver", default="daqp")
+        sp.add_argument("--json", action="store_true")
+        sp.set_defaults(func=func)
+        if name == "servo":
+            sp.add_argument("--duration", type=float, default=None, metavar="S",
+                            help="stop after this long (default: until Ctrl-C)")
+            sp.add_argument("--servo-on", action="store_true",
+                            help="turn the servo on at start (else wait for the operator)")
+        else:
+            sp.add_argument("--write", action="store_true",
+                            help="write the result into the profile's [calibration]")
+            sp.add_argument("--note", default="", help="note stored with the calibration")
+
+
+__all__ = ["RobocraneError", "register"]
