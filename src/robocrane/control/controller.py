@@ -45,7 +45,7 @@ from robocrane.control.commands import (
 from robocrane.control.compensation import OMEGA_EPS_RAD_S, compensation_torques
 from robocrane.control.modes import MODE_NAMES, Mode, ModeState
 from robocrane.control.profiles import PROFILE_ERROR, WinchProfiles
-from robocrane.control.qp import GROUPS, MAX_CLEARANCE_ROWS, P_CLEARANCE, TwistQP, fill_qp
+from robocrane.control.qp import GROUPS, MAX_CLEARANCE_ROWS, P_CLEARANCE, TwistQP, prepare_qp
 from robocrane.control.settings import ControllerSettings
 from robocrane.control.solvers import (
     INF,
@@ -274,6 +274,7 @@ class Controller:
         self.extra = z6()
         self.ws_state = np.empty(150)
         self.ws_check = np.empty(120)
+        self.step_info = np.zeros(3)
         self.clear_grad = np.zeros((MAX_CLEARANCE_ROWS, 6))
         self.clear_d = np.zeros(MAX_CLEARANCE_ROWS)
         self.n_clear = 0
@@ -293,6 +294,7 @@ class Controller:
         self.t_lo_est = np.zeros(6)
         self.t_hi_est = np.zeros(6)
         self.cells = np.array(self.devices.load_cell_channels, dtype=np.int64)
+        self.use_cells = bool(len(self.cells))
         fs = self.crane.force_sensor
         fc = self.devices.force_channel
         self._fs_channel = -1 if fc is None or fs is None else int(fc)
@@ -430,26 +432,18 @@ class Controller:
             return
         # 4. qp at the commanded pose
         c = self.crane
-        sstate = kernels.tension_state(self.pose_cmd, c.base_points, c.platform_points,
-                                       c.gravity, self.masses, self.coms, self.extra,
-                                       self.w_mat, self.lengths_cmd, self.tensions_cmd,
-                                       self.j_t, self.ws_state)
-        kernels.plane_rows(self.pose_cmd, c.platform_points, self.plane_n, self.plane_d,
-                           self.attach_r, self.plane_dist)
         self._clearance(mode)
         s = self.settings
         q = self.qp
-        if len(self.cells):  # limits act on whichever of statics and load cell is nearer
-            np.minimum(self.tensions_cmd, self.t_meas, out=self.t_lo_est)
-            np.maximum(self.tensions_cmd, self.t_meas, out=self.t_hi_est)
-        else:
-            self.t_lo_est[:] = self.tensions_cmd
-            self.t_hi_est[:] = self.tensions_cmd
         self.qp_params[P_CLEARANCE] = self._clearance_target(mode)
-        fill_qp(q.h, q.g, q.c, q.l, q.u, q.lb, q.ub, self.w_mat, self.t_lo_est, self.t_hi_est,
-                self.j_t, self.attach_r, self.plane_n, self.plane_dist, self.xi_des,
-                self.xi_prev, self.lspeed_prev, self.clear_grad, self.clear_d, self.n_clear,
-                self.weights, self.qp_params)
+        sstate = prepare_qp(self.pose_cmd, c.base_points, c.platform_points, c.gravity,
+                            self.masses, self.coms, self.extra, self.w_mat, self.lengths_cmd,
+                            self.tensions_cmd, self.j_t, self.ws_state, self.plane_n,
+                            self.plane_d, self.attach_r, self.plane_dist, self.t_meas,
+                            self.use_cells, self.t_lo_est, self.t_hi_est, q.h, q.g, q.c, q.l,
+                            q.u, q.lb, q.ub, self.xi_des, self.xi_prev, self.lspeed_prev,
+                            self.clear_grad, self.clear_d, self.n_clear, self.weights,
+                            self.qp_params)
         if self.qp_log is not None:  # recording for the solver comparison (off by default)
             self.qp_log.append((q.h.copy(), q.g.copy(), q.c.copy(), q.lower.copy(),
                                 q.upper.copy()))
@@ -462,29 +456,24 @@ class Controller:
         t4 = clock()
         st.timings_s[3] = t4 - t3
         # 5. exact check of the next commanded pose
-        frac = kernels.check_step(self.pose_cmd, self.xi, dt, c.base_points, c.platform_points,
-                                  c.gravity, self.masses, self.coms, self.extra,
-                                  c.cables.t_min_n, c.cables.t_max_n, self.plane_n,
-                                  self.plane_d, c.safety.min_plane_distance_m,
-                                  s.max_halvings, self.pose_next, self.tensions_next,
-                                  self.ws_check)
+        info = self.step_info
+        kernels.finish_step(self.pose_cmd, self.xi, dt, c.base_points, c.platform_points,
+                            c.gravity, self.masses, self.coms, self.extra, c.cables.t_min_n,
+                            c.cables.t_max_n, self.plane_n, self.plane_d,
+                            c.safety.min_plane_distance_m, s.max_halvings, self.pose_next,
+                            self.tensions_next, self.ws_check, self.w_mat, self.lspeed_cmd,
+                            self.lspeed_prev, self.xi_prev, self.lengths_next, info)
+        frac = float(info[0])
         st.step_fraction = frac
-        self.xi *= frac
-        self.pose_cmd[:] = self.pose_next
-        np.dot(self.xi, self.w_mat, out=self.lspeed_cmd)  # (Wᵀ ξ)ᵀ = ξᵀ W
-        self.lspeed_cmd *= -1.0
-        self.lspeed_prev[:] = self.lspeed_cmd
-        self.xi_prev[:] = self.xi
         if frac > 0.0:
-            st.min_margin_n, st.limiting_cable = kernels.tension_margin(
-                self.tensions_next, c.cables.t_min_n, c.cables.t_max_n)
+            st.min_margin_n = float(info[1])
+            st.limiting_cable = int(info[2])
         st.active = q.active_groups() if ok else 0
         if frac < 1.0:
             st.active |= 1 << 6
         t5 = clock()
         st.timings_s[4] = t5 - t4
-        # 6. shape
-        self.crane.cable_lengths_into(self.pose_cmd, self.lengths_next)
+        # 6. shape (lengths_next: the checked pose's cable lengths, from finish_step)
         if self.profiles.update(self.lengths_next, self.lspeed_cmd) == PROFILE_ERROR:
             self._fault("profile generator rejected its input")
             self._output_halt()

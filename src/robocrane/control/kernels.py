@@ -284,3 +284,44 @@ def crane_box_gap(pose, a, b, reach, obs_lo, obs_hi):  # pragma: no cover - comp
         g2 = max(obs_lo[k, 2] - hi2, lo2 - obs_hi[k, 2], 0.0)
         best = min(best, math.sqrt(g0 * g0 + g1 * g1 + g2 * g2))
     return best
+
+
+@njit(cache=True)
+def finish_step(pose_cmd, xi, dt, a, b, gravity, masses, coms, extra, t_min, t_max, plane_n,
+                plane_d, d_min, max_halvings, pose_next, tensions_next, ws, w_mat, lspeed_cmd,
+                lspeed_prev, xi_prev, lengths_next, info):  # pragma: no cover - compiled
+    """After the QP, in one call: the exact check (:func:`check_step`), the commanded pose
+    and cable speeds, and the smallest tension margin.
+
+    ``xi`` is scaled in place by the accepted fraction; ``pose_cmd`` becomes the
+    checked pose; ``lengths_next`` its cable lengths. ``info`` receives
+    ``(fraction, min margin [N], limiting cable)``.
+    """
+    frac = check_step(pose_cmd, xi, dt, a, b, gravity, masses, coms, extra, t_min, t_max,
+                      plane_n, plane_d, d_min, max_halvings, pose_next, tensions_next, ws)
+    for i in range(4):
+        for j in range(4):
+            pose_cmd[i, j] = pose_next[i, j]
+    for i in range(6):
+        xi[i] *= frac
+    for i in range(6):
+        s = 0.0
+        for j in range(6):
+            s += w_mat[j, i] * xi[j]
+        lspeed_cmd[i] = -s
+        lspeed_prev[i] = -s
+        xi_prev[i] = xi[i]
+    info[0] = frac
+    if frac > 0.0:
+        m, k = tension_margin(tensions_next, t_min, t_max)
+        info[1] = m
+        info[2] = k
+    # cable lengths of the commanded pose
+    for i in range(6):
+        lx = a[i, 0] - (pose_cmd[0, 3] + pose_cmd[0, 0] * b[i, 0] + pose_cmd[0, 1] * b[i, 1]
+                        + pose_cmd[0, 2] * b[i, 2])
+        ly = a[i, 1] - (pose_cmd[1, 3] + pose_cmd[1, 0] * b[i, 0] + pose_cmd[1, 1] * b[i, 1]
+                        + pose_cmd[1, 2] * b[i, 2])
+        lz = a[i, 2] - (pose_cmd[2, 3] + pose_cmd[2, 0] * b[i, 0] + pose_cmd[2, 1] * b[i, 1]
+                        + pose_cmd[2, 2] * b[i, 2])
+        lengths_next[i] = math.sqrt(lx * lx + ly * ly + lz * lz)

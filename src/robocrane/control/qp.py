@@ -44,7 +44,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from robocrane.control.kernels import active_mask
+from robocrane.control.kernels import active_mask, plane_rows, tension_state
 from robocrane.control.solvers import INF, QPSolver
 
 FloatArray = NDArray[np.float64]
@@ -223,3 +223,30 @@ class TwistQP:
     def active_groups(self, tol: float = 1e-7) -> int:
         """Bit mask of the constraint groups (:data:`GROUPS`) active at the solution."""
         return int(active_mask(self.c, self.l, self.u, self.x, INF, tol, 6, ROW_CLEARANCE))
+
+
+@njit(cache=True)
+def prepare_qp(pose, a, b, gravity, masses, coms, extra, w_mat, lengths, tensions, j_t,
+               ws_state, plane_n, plane_d, attach_r, plane_dist, t_meas, use_cells, t_lo_est,
+               t_hi_est, h, g, c, l, u, lb, ub, xi_des, xi_prev, lspeed_prev, clear_grad,
+               clear_d, n_clear, weights, params):  # pragma: no cover - compiled
+    """Everything the QP needs at the commanded pose, in one call: W, the static tensions
+    and their Jacobian, the plane rows, the tension estimates the limits act on (the
+    nearer of statics and load cell when ``use_cells``), then :func:`fill_qp`.
+
+    Returns the :func:`~robocrane.control.kernels.tension_state` status.
+    """
+    state = tension_state(pose, a, b, gravity, masses, coms, extra, w_mat, lengths, tensions,
+                          j_t, ws_state)
+    plane_rows(pose, b, plane_n, plane_d, attach_r, plane_dist)
+    for i in range(6):
+        if use_cells:
+            t_lo_est[i] = min(tensions[i], t_meas[i])
+            t_hi_est[i] = max(tensions[i], t_meas[i])
+        else:
+            t_lo_est[i] = tensions[i]
+            t_hi_est[i] = tensions[i]
+    fill_qp(h, g, c, l, u, lb, ub, w_mat, t_lo_est, t_hi_est, j_t, attach_r, plane_n,
+            plane_dist, xi_des, xi_prev, lspeed_prev, clear_grad, clear_d, n_clear, weights,
+            params)
+    return state
