@@ -200,6 +200,12 @@ def format_rows(rows: list[Row]) -> str:
         def f(v: Any) -> str:
             return "-" if v is None else f"{v:10.3f}"
         unit = r.get("unit", "")
+        if r.get("median") is None and r.get("value") is not None:  # a single figure
+            r = dict(r, median=r["value"])
+            extra = {k: v for k, v in r.items() if k.endswith(("_us_per_period", "model"))}
+            if extra and not r.get("note"):
+                r["note"] = ", ".join(f"{k} {v:.1f}" if isinstance(v, float) else f"{k} {v}"
+                                      for k, v in extra.items())
         ratio = r.get("ratio")
         rtext = "      -" if ratio is None else f"{ratio:6.1f}x"
         lines.append(f"{r['name'][:52]:<52} {f(r.get('median'))} {f(r.get('p99'))} "
