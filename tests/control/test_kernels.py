@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from robocrane.control.kernels import STATE_OK, check_step, tension_state
+from robocrane.control.clearance import ClearanceModel
 from robocrane.crane import Crane
 from robocrane.poses import integrate_twist
 from robocrane.statics import tension_jacobian
@@ -54,3 +55,48 @@ def test_check_step_never_accepts_an_infeasible_pose(large: Crane) -> None:
         else:
             np.testing.assert_array_equal(out_pose, pose)
     assert full > 0 and shortened > 0  # the test exercised both outcomes
+
+
+def _broad_phase_reference(model: ClearanceModel, pose: np.ndarray) -> np.ndarray:
+    """The sphere-vs-box broad phase written out in numpy (body × obstacle gaps)."""
+    from robocrane.control.clearance import CABLE_SPHERES
+
+    rot, p = pose[:3, :3], pose[:3, 3]
+    exits = model.crane.base_points
+    seg = p + model.crane.platform_points @ rot.T - exits
+    centres = [p + rot @ b.local for b in model.bodies[: model._n_fixed]]
+    radii = [b.radius for b in model.bodies[: model._n_fixed]]
+    frac = (np.arange(CABLE_SPHERES) + 0.5) / CABLE_SPHERES
+    for i in range(6):
+        for f in frac:
+            centres.append(exits[i] + f * seg[i])
+            radii.append(np.linalg.norm(seg[i]) / (2 * CABLE_SPHERES))
+    gaps = np.empty((len(centres), len(model.obstacles)))
+    for k, (c, r) in enumerate(zip(centres, radii, strict=True)):
+        for j, (_name, _geom, o_rot, o_pos, _r) in enumerate(model.obstacles):
+            local = o_rot.T @ (c - o_pos)
+            half = model._obs_half[j]
+            gaps[k, j] = np.linalg.norm(np.maximum(np.abs(local) - half, 0.0)) - r
+    nf = model._n_fixed
+    return np.vstack([gaps[:nf], gaps[nf:].reshape(6, CABLE_SPHERES, -1).min(axis=1)])
+
+
+def test_broad_phase_matches_numpy_reference(large: Crane) -> None:
+    """The compiled broad phase equals a plain numpy evaluation on random poses, and the
+    obstacle boxes are really reached (some gaps below the clearance horizon)."""
+
+    from robocrane.control.kernels import broad_phase
+
+    rng = np.random.default_rng(44)
+    model = ClearanceModel(large, np.array([0.3, 0.3, 0.4]), np.array([0.0, 0.0, 0.5]))
+    gaps = np.empty((len(model.bodies), len(model.obstacles)))
+    near = 0
+    for pose in random_poses(large, rng, 100, payload_mass=200.0):
+        best = broad_phase(pose, large.base_points, large.platform_points, model._fixed_local,
+                           model._fixed_radius, model._cable_frac, model._obs_pos,
+                           model._obs_rot, model._obs_half, gaps)
+        ref = _broad_phase_reference(model, pose)
+        np.testing.assert_allclose(gaps, ref, rtol=1e-12, atol=1e-12)
+        assert best == gaps.min()
+        near += int(best <= model.horizon_m)
+    assert near > 0

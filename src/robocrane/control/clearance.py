@@ -23,7 +23,7 @@ import coal
 import numpy as np
 from numpy.typing import NDArray
 
-from robocrane.control.kernels import crane_box_gap
+from robocrane.control.kernels import broad_phase, crane_box_gap
 from robocrane.crane import Crane
 
 FloatArray = NDArray[np.float64]
@@ -109,12 +109,13 @@ class ClearanceModel:
         self._obs_hi = np.array([b.max(axis=0) for b in boxes]).reshape(-1, 3)
         self._platform_reach = max(float(np.linalg.norm(b.local)) + b.radius
                                    for b in self.bodies[: self._n_fixed])
-        self._query = np.empty((self._n_fixed + 6 * CABLE_SPHERES, 3))
-        self._query_r = np.empty(len(self._query))
-        self._query_r[: self._n_fixed] = [b.radius for b in self.bodies[: self._n_fixed]]
+        self._query = np.empty((self._n_fixed, 3))
         self._cable_frac = (np.arange(CABLE_SPHERES) + 0.5) / CABLE_SPHERES
         self._obs_rot = np.array([o.pose[:3, :3] for o in crane.obstacles]).reshape(-1, 3, 3)
         self._obs_half = np.array([o.half_extents_m for o in crane.obstacles]).reshape(-1, 3)
+        self._fixed_local = np.array([b.local for b in self.bodies[: self._n_fixed]])
+        self._fixed_radius = np.array([b.radius for b in self.bodies[: self._n_fixed]])
+        self._body_gap = np.empty((len(self.bodies), len(self.obstacles)))
 
     def close_pairs(self, pose: FloatArray, grad_out: FloatArray, dist_out: FloatArray,
                     names_out: list[str] | None = None) -> int:
@@ -132,25 +133,21 @@ class ClearanceModel:
         if crane_box_gap(pose, self.crane.base_points, self.crane.platform_points,
                          self._platform_reach, self._obs_lo, self._obs_hi) > self.horizon_m:
             return 0
+        # broad phase (compiled): spheres covering each body (cables as CABLE_SPHERES
+        # spheres each) against each obstacle's box (exact point-to-box distance)
+        body_gap = self._body_gap
+        if broad_phase(pose, self.crane.base_points, self.crane.platform_points,
+                       self._fixed_local, self._fixed_radius, self._cable_frac,
+                       self._obs_pos, self._obs_rot, self._obs_half, body_gap) > self.horizon_m:
+            return 0
         attach = p + self.crane.platform_points @ rot.T  # (6, 3)
         exits = self.crane.base_points
-        # broad phase, vectorised: spheres covering each body (cables as CABLE_SPHERES
-        # spheres each) against each obstacle's bounding box (exact point-to-box distance)
         n_fixed = self._n_fixed
         seg = attach - exits
         seg_len = np.sqrt((seg * seg).sum(axis=1))
         q = self._query
         for k in range(n_fixed):
             q[k] = p + rot @ self.bodies[k].local
-        q[n_fixed:] = (exits[:, None, :] + self._cable_frac[None, :, None] * seg[:, None, :]
-                       ).reshape(-1, 3)
-        self._query_r[n_fixed:] = np.repeat(seg_len / (2 * CABLE_SPHERES), CABLE_SPHERES)
-        local = np.einsum("pkj,kji->pki", q[:, None, :] - self._obs_pos[None], self._obs_rot)
-        excess = np.maximum(np.abs(local) - self._obs_half[None], 0.0)
-        gap = np.sqrt((excess * excess).sum(axis=2)) - self._query_r[:, None]  # (P, K)
-        body_gap = np.empty((len(self.bodies), n_obs))
-        body_gap[:n_fixed] = gap[:n_fixed]
-        body_gap[n_fixed:] = gap[n_fixed:].reshape(6, CABLE_SPHERES, n_obs).min(axis=1)
         cand = np.argwhere(body_gap <= self.horizon_m)
         centres = q
         found: list[tuple[float, FloatArray, str]] = []

@@ -287,6 +287,66 @@ def crane_box_gap(pose, a, b, reach, obs_lo, obs_hi):  # pragma: no cover - comp
 
 
 @njit(cache=True)
+def broad_phase(pose, exits, attach_local, fixed_local, fixed_radius, cable_frac, obs_pos,
+                obs_rot, obs_half, body_gap):  # pragma: no cover - compiled
+    """Bounding-sphere gaps between each body and each obstacle's box into ``body_gap``.
+
+    Bodies are the platform-fixed ones (sphere of ``fixed_radius[k]`` about
+    ``p + R·fixed_local[k]``), then the six cables, each covered by spheres of
+    radius ``|seg|/(2·S)`` at fractions ``cable_frac`` (S of them) from the exit
+    point to the attachment point (the smallest gap of its spheres counts). The
+    gap is the exact point-to-box distance in the obstacle's frame minus the
+    sphere radius. Returns the smallest gap (``inf`` without obstacles).
+    """
+    n_fixed = fixed_local.shape[0]
+    n_obs = obs_pos.shape[0]
+    n_s = cable_frac.shape[0]
+    best = math.inf
+    for bi in range(n_fixed + 6):
+        for oi in range(n_obs):
+            body_gap[bi, oi] = math.inf
+    for bi in range(n_fixed + 6):
+        i = bi - n_fixed
+        sx = sy = sz = 0.0
+        n_sph = 1
+        if i >= 0:
+            n_sph = n_s
+            lx, ly, lz = attach_local[i, 0], attach_local[i, 1], attach_local[i, 2]
+            sx = pose[0, 3] + pose[0, 0] * lx + pose[0, 1] * ly + pose[0, 2] * lz - exits[i, 0]
+            sy = pose[1, 3] + pose[1, 0] * lx + pose[1, 1] * ly + pose[1, 2] * lz - exits[i, 1]
+            sz = pose[2, 3] + pose[2, 0] * lx + pose[2, 1] * ly + pose[2, 2] * lz - exits[i, 2]
+        for k in range(n_sph):
+            if i < 0:
+                lx, ly, lz = fixed_local[bi, 0], fixed_local[bi, 1], fixed_local[bi, 2]
+                qx = pose[0, 3] + pose[0, 0] * lx + pose[0, 1] * ly + pose[0, 2] * lz
+                qy = pose[1, 3] + pose[1, 0] * lx + pose[1, 1] * ly + pose[1, 2] * lz
+                qz = pose[2, 3] + pose[2, 0] * lx + pose[2, 1] * ly + pose[2, 2] * lz
+                radius = fixed_radius[bi]
+            else:
+                f = cable_frac[k]
+                qx = exits[i, 0] + f * sx
+                qy = exits[i, 1] + f * sy
+                qz = exits[i, 2] + f * sz
+                radius = math.sqrt(sx * sx + sy * sy + sz * sz) / (2 * n_s)
+            for oi in range(n_obs):
+                dx = qx - obs_pos[oi, 0]
+                dy = qy - obs_pos[oi, 1]
+                dz = qz - obs_pos[oi, 2]
+                e2 = 0.0
+                for j in range(3):
+                    loc = dx * obs_rot[oi, 0, j] + dy * obs_rot[oi, 1, j] + dz * obs_rot[oi, 2, j]
+                    ex = abs(loc) - obs_half[oi, j]
+                    if ex > 0.0:
+                        e2 += ex * ex
+                gap = math.sqrt(e2) - radius
+                if gap < body_gap[bi, oi]:
+                    body_gap[bi, oi] = gap
+                if gap < best:
+                    best = gap
+    return best
+
+
+@njit(cache=True)
 def finish_step(pose_cmd, xi, dt, a, b, gravity, masses, coms, extra, t_min, t_max, plane_n,
                 plane_d, d_min, max_halvings, pose_next, tensions_next, ws, w_mat, lspeed_cmd,
                 lspeed_prev, xi_prev, lengths_next, info):  # pragma: no cover - compiled
