@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from robocrane.control.kernels import STATE_OK, check_step, tension_state
 from robocrane.control.clearance import ClearanceModel
+from robocrane.control.kernels import STATE_OK, check_step, tension_state
 from robocrane.crane import Crane
 from robocrane.poses import integrate_twist
 from robocrane.statics import tension_jacobian
