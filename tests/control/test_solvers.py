@@ -84,3 +84,79 @@ def test_bad_profiles(tmp_path: Path) -> None:
         load_solver_profile(bad)
     with pytest.raises(SolverProfileError, match="not found"):
         load_solver_profile(tmp_path / "missing.toml")
+
+
+def _random_qp(rng: np.random.Generator, n: int, m: int) -> tuple[np.ndarray, ...]:
+    """A strictly convex QP whose constraints are built around a known feasible point, with
+    many of them tight at the unconstrained minimum (two-sided rows, bounds, absent sides)."""
+    a = rng.normal(size=(n, n))
+    h = a @ a.T + 0.1 * np.eye(n)
+    g = rng.normal(size=n) * 5.0
+    c = rng.normal(size=(m, n)) * rng.choice([1e-3, 1.0, 100.0], size=(m, 1))
+    x0 = rng.normal(size=n) * 0.1
+    v = np.concatenate([x0, c @ x0])
+    width = rng.uniform(0.0, 1.0, size=n + m) * np.abs(v).max()
+    lower = v - width
+    upper = v + rng.uniform(0.0, 1.0, size=n + m) * np.abs(v).max()
+    lower[rng.random(n + m) < 0.2] = -1e20
+    upper[rng.random(n + m) < 0.2] = 1e20
+    return h, g, c, lower, upper
+
+
+def test_gi_matches_daqp_on_random_qps() -> None:
+    """The in-house dual active set against DAQP on random QPs with many active constraints:
+    same solution (the QPs are strictly convex, so it is unique) and no violation."""
+    rng = np.random.default_rng(7)
+    gi, daqp = make_solver("gi"), make_solver("daqp")
+    worst_active = 0
+    for _ in range(300):
+        n, m = int(rng.integers(2, 13)), int(rng.integers(1, 50))
+        qp = _random_qp(rng, n, m)
+        gi.setup(*qp)
+        daqp.setup(*qp)
+        assert daqp.solve(*qp) == STATUS_OK
+        assert gi.solve(*qp) == STATUS_OK
+        assert violation(qp[2], qp[3], qp[4], gi.x) < 1e-8
+        scale = max(1.0, np.abs(daqp.x).max())
+        np.testing.assert_allclose(gi.x, daqp.x, atol=1e-7 * scale)
+        worst_active = max(worst_active, int(gi.iws[0]))
+    assert worst_active >= 6  # the problems really had many active constraints
+
+
+def test_gi_reports_infeasible_and_non_convex() -> None:
+    from robocrane.control.dualqp import GI_INFEASIBLE, GI_NOT_CONVEX, gi_solve
+
+    h, g = np.eye(2), np.zeros(2)
+    c = np.array([[1.0, 1.0], [1.0, 1.0]])
+    lower = np.array([-1e20, -1e20, 1.0, -1e20])
+    upper = np.array([1e20, 1e20, 1e20, 0.0])  # x1 + x2 >= 1 and <= 0
+    s = make_solver("gi")
+    s.setup(h, g, c, lower, upper)
+    assert s.solve(h, g, c, lower, upper) != STATUS_OK
+    assert gi_solve(h, g, c, lower, upper, np.zeros(2), s.ws, s.iws, s.settings)[0] \
+        == GI_INFEASIBLE
+    assert gi_solve(-h, g, c, lower, upper, np.zeros(2), s.ws, s.iws, s.settings)[0] \
+        == GI_NOT_CONVEX
+
+
+def test_fused_qp_path_equals_prepare_then_solve(recorded: list) -> None:
+    """The controller's one-call QP stage (gi) gives the same twists as the two-call path."""
+    runs = {}
+    for solver in ("gi", "daqp"):
+        log: list = []
+
+        def hook(ctl: Controller, log: list = log) -> None:
+            ctl.qp_log = log
+
+        tr = simulate("nist-large", [(0.0, "button", "servo"), (0.0, "button", "rate-up"),
+                                     (0.05, "input", [1, 0.3, 0, 0, 0, 0.2])],
+                      duration_s=0.5, payload_mass=100.0, solver=solver,
+                      start_pose=pose_from_xyzrpy(1.1, 0, 3.0), on_controller=hook)
+        runs[solver] = (tr, log)
+    (tr_gi, log_gi), (tr_daqp, log_daqp) = runs["gi"], runs["daqp"]
+    assert len(log_gi) == len(log_daqp) > 100
+    for a, b in zip(log_gi, log_daqp, strict=True):
+        for x, y in zip(a, b, strict=True):
+            np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(tr_gi.pose_cmd, tr_daqp.pose_cmd, atol=1e-12)
+    assert np.ptp(tr_gi.pose_cmd[:, 0, 3]) > 1e-3  # the platform moved

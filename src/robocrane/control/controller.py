@@ -45,12 +45,21 @@ from robocrane.control.commands import (
 from robocrane.control.compensation import OMEGA_EPS_RAD_S, compensation_torques
 from robocrane.control.modes import MODE_NAMES, Mode, ModeState
 from robocrane.control.profiles import PROFILE_ERROR, WinchProfiles
-from robocrane.control.qp import GROUPS, MAX_CLEARANCE_ROWS, P_CLEARANCE, TwistQP, prepare_qp
+from robocrane.control.qp import (
+    GROUPS,
+    MAX_CLEARANCE_ROWS,
+    P_CLEARANCE,
+    QP_OK,
+    TwistQP,
+    prepare_qp,
+    prepare_solve_qp,
+)
 from robocrane.control.settings import ControllerSettings
 from robocrane.control.solvers import (
     INF,
     STATUS_OK,
     DaqpSolver,
+    GoldfarbIdnaniSolver,
     QPSolver,
     SolverProfile,
     make_solver,
@@ -211,6 +220,8 @@ class Controller:
         self.qp = TwistQP(solver if hasattr(solver, "solve") else
                           make_solver(solver))  # type: ignore[arg-type]
         self.qp_log: list[tuple[FloatArray, ...]] | None = None
+        # the compiled in-house solver is called from the compiled QP preparation
+        self._gi = self.qp.solver if isinstance(self.qp.solver, GoldfarbIdnaniSolver) else None
         self.weights = np.array(s.qp.tracking, dtype=np.float64)
         self.profiles = WinchProfiles(crane, self.dt)
         payload_half = None if payload_size is None else np.asarray(payload_size, float) / 2.0
@@ -436,23 +447,37 @@ class Controller:
         s = self.settings
         q = self.qp
         self.qp_params[P_CLEARANCE] = self._clearance_target(mode)
-        sstate = prepare_qp(self.pose_cmd, c.base_points, c.platform_points, c.gravity,
-                            self.masses, self.coms, self.extra, self.w_mat, self.lengths_cmd,
-                            self.tensions_cmd, self.j_t, self.ws_state, self.plane_n,
-                            self.plane_d, self.attach_r, self.plane_dist, self.t_meas,
-                            self.use_cells, self.t_lo_est, self.t_hi_est, q.h, q.g, q.c, q.l,
-                            q.u, q.lb, q.ub, self.xi_des, self.xi_prev, self.lspeed_prev,
-                            self.clear_grad, self.clear_d, self.n_clear, self.weights,
-                            self.qp_params)
-        if self.qp_log is not None:  # recording for the solver comparison (off by default)
-            self.qp_log.append((q.h.copy(), q.g.copy(), q.c.copy(), q.lower.copy(),
-                                q.upper.copy()))
-        ok = sstate == kernels.STATE_OK and q.solve() == STATUS_OK
-        st.qp_ok = ok
-        if ok:
-            self.xi[:] = q.x[:6]
+        gi = self._gi
+        if gi is not None:
+            ok = prepare_solve_qp(
+                self.pose_cmd, c.base_points, c.platform_points, c.gravity, self.masses,
+                self.coms, self.extra, self.w_mat, self.lengths_cmd, self.tensions_cmd, self.j_t,
+                self.ws_state, self.plane_n, self.plane_d, self.attach_r, self.plane_dist,
+                self.t_meas, self.use_cells, self.t_lo_est, self.t_hi_est, q.h, q.g, q.c,
+                q.lower, q.upper, self.xi_des, self.xi_prev, self.lspeed_prev, self.clear_grad,
+                self.clear_d, self.n_clear, self.weights, self.qp_params, gi.x, gi.ws, gi.iws,
+                gi.settings, gi.scratch, self.xi) == QP_OK
+            if self.qp_log is not None:  # recording for the solver comparison (off by default)
+                self.qp_log.append((q.h.copy(), q.g.copy(), q.c.copy(), q.lower.copy(),
+                                    q.upper.copy()))
         else:
-            self.xi[:] = 0.0
+            sstate = prepare_qp(self.pose_cmd, c.base_points, c.platform_points, c.gravity,
+                                self.masses, self.coms, self.extra, self.w_mat,
+                                self.lengths_cmd, self.tensions_cmd, self.j_t, self.ws_state,
+                                self.plane_n, self.plane_d, self.attach_r, self.plane_dist,
+                                self.t_meas, self.use_cells, self.t_lo_est, self.t_hi_est,
+                                q.h, q.g, q.c, q.l, q.u, q.lb, q.ub, self.xi_des, self.xi_prev,
+                                self.lspeed_prev, self.clear_grad, self.clear_d, self.n_clear,
+                                self.weights, self.qp_params)
+            if self.qp_log is not None:
+                self.qp_log.append((q.h.copy(), q.g.copy(), q.c.copy(), q.lower.copy(),
+                                    q.upper.copy()))
+            ok = sstate == kernels.STATE_OK and q.solve() == STATUS_OK
+            if ok:
+                self.xi[:] = q.x[:6]
+            else:
+                self.xi[:] = 0.0
+        st.qp_ok = ok
         t4 = clock()
         st.timings_s[3] = t4 - t3
         # 5. exact check of the next commanded pose

@@ -44,7 +44,8 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from robocrane.control.kernels import active_mask, plane_rows, tension_state
+from robocrane.control.dualqp import GI_OK, gi_solve
+from robocrane.control.kernels import STATE_OK, active_mask, plane_rows, tension_state
 from robocrane.control.solvers import INF, QPSolver
 
 FloatArray = NDArray[np.float64]
@@ -250,3 +251,44 @@ def prepare_qp(pose, a, b, gravity, masses, coms, extra, w_mat, lengths, tension
             plane_dist, xi_des, xi_prev, lspeed_prev, clear_grad, clear_d, n_clear, weights,
             params)
     return state
+
+
+QP_OK = 0
+QP_SINGULAR = 1
+QP_FAILED = 2
+
+
+@njit(cache=True)
+def prepare_solve_qp(pose, a, b, gravity, masses, coms, extra, w_mat, lengths, tensions, j_t,
+                     ws_state, plane_n, plane_d, attach_r, plane_dist, t_meas, use_cells,
+                     t_lo_est, t_hi_est, h, g, c, lower, upper, xi_des, xi_prev, lspeed_prev,
+                     clear_grad, clear_d, n_clear, weights, params, x, gi_ws, gi_iws,
+                     gi_settings, x_scratch, xi):  # pragma: no cover - compiled
+    """:func:`prepare_qp` and the compiled dual active-set solve
+    (:func:`~robocrane.control.dualqp.gi_solve`) in one call.
+
+    On success the solution lands in ``x`` and its twist part in ``xi``;
+    otherwise ``x`` keeps the last solution and ``xi`` is zero. Returns
+    ``QP_OK``, ``QP_SINGULAR`` (no statics at the commanded pose) or ``QP_FAILED``.
+    """
+    nv = h.shape[0]
+    state = prepare_qp(pose, a, b, gravity, masses, coms, extra, w_mat, lengths, tensions, j_t,
+                       ws_state, plane_n, plane_d, attach_r, plane_dist, t_meas, use_cells,
+                       t_lo_est, t_hi_est, h, g, c, lower[nv:], upper[nv:], lower[:nv],
+                       upper[:nv], xi_des, xi_prev, lspeed_prev, clear_grad, clear_d, n_clear,
+                       weights, params)
+    for i in range(6):
+        xi[i] = 0.0
+    if state != STATE_OK:
+        return QP_SINGULAR
+    status, _iters = gi_solve(h, g, c, lower, upper, x_scratch, gi_ws, gi_iws, gi_settings)
+    if status != GI_OK:
+        return QP_FAILED
+    for i in range(nv):
+        if not math.isfinite(x_scratch[i]):
+            return QP_FAILED
+    for i in range(nv):
+        x[i] = x_scratch[i]
+    for i in range(6):
+        xi[i] = x[i]
+    return QP_OK

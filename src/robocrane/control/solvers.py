@@ -32,11 +32,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from robocrane.config import Table, read_toml
+from robocrane.control.dualqp import GI_OK, SETTINGS, gi_solve, workspace_sizes
 from robocrane.errors import ConfigError
 
 FloatArray = NDArray[np.float64]
-Backend = Literal["daqp", "proxqp", "osqp"]
-BACKENDS: tuple[Backend, ...] = ("daqp", "proxqp", "osqp")
+Backend = Literal["gi", "daqp", "proxqp", "osqp"]
+BACKENDS: tuple[Backend, ...] = ("gi", "daqp", "proxqp", "osqp")
 INF = 1e20
 
 STATUS_OK = 0
@@ -60,6 +61,7 @@ class SolverProfile:
 
 
 _KNOWN_SETTINGS: dict[str, tuple[str, ...]] = {
+    "gi": ("primal_tol", "iter_limit", "dependency_tol"),
     "daqp": ("primal_tol", "dual_tol", "zero_tol", "pivot_tol", "progress_tol", "cycle_tol",
              "iter_limit", "eps_prox", "eta_prox", "rho_soft", "rel_subopt", "abs_subopt",
              "sing_tol", "refactor_tol"),
@@ -118,6 +120,48 @@ class QPSolver(Protocol):
               upper: FloatArray) -> int:
         """Take the (updated) data and solve; returns a status (0 = solved)."""
         ...
+
+
+class GoldfarbIdnaniSolver:
+    """The in-house compiled dual active-set solver (:mod:`robocrane.control.dualqp`).
+
+    Settings: ``primal_tol`` (largest violation left, scaled by the constraint
+    normal's length), ``iter_limit``, ``dependency_tol`` (relative size below
+    which an entering normal counts as dependent on the active ones). The
+    controller calls :func:`~robocrane.control.dualqp.gi_solve` directly from its
+    compiled QP preparation when this backend is chosen (one call per cycle).
+    """
+
+    def __init__(self, settings: dict[str, Any] | None = None) -> None:
+        self.name = "gi"
+        merged = {"primal_tol": 1e-9, "iter_limit": 1000, "dependency_tol": 1e-12,
+                  **(settings or {})}
+        self.settings = np.array([float(merged[k]) for k in SETTINGS])
+        self.x = np.zeros(0)
+        self.iterations = 0
+        self.solve_time_s = 0.0
+        self.ws = np.zeros(0)
+        self.iws = np.zeros(0, dtype=np.int64)
+
+    def setup(self, h: FloatArray, g: FloatArray, c: FloatArray, lower: FloatArray,
+              upper: FloatArray) -> None:
+        nf, ni = workspace_sizes(h.shape[0], c.shape[0])
+        self.ws = np.zeros(nf)
+        self.iws = np.zeros(ni, dtype=np.int64)
+        self.x = np.zeros(h.shape[0])
+        self.scratch = np.zeros(h.shape[0])
+
+    def solve(self, h: FloatArray, g: FloatArray, c: FloatArray, lower: FloatArray,
+              upper: FloatArray) -> int:
+        t0 = time.perf_counter()
+        status, iters = gi_solve(h, g, c, lower, upper, self.scratch, self.ws, self.iws,
+                                 self.settings)
+        self.solve_time_s = time.perf_counter() - t0
+        self.iterations = iters
+        if status != GI_OK or not math.isfinite(float(self.scratch.sum())):
+            return STATUS_FAILED
+        self.x[:] = self.scratch
+        return STATUS_OK
 
 
 class DaqpSolver:
@@ -307,5 +351,6 @@ class RebuildSolver:
 def make_solver(profile: SolverProfile | str | Path) -> QPSolver:
     """A fresh persistent solver for a profile (or a profile file/name)."""
     prof = profile if isinstance(profile, SolverProfile) else load_solver_profile(profile)
-    cls = {"daqp": DaqpSolver, "proxqp": ProxqpSolver, "osqp": OsqpSolver}[prof.backend]
+    cls = {"gi": GoldfarbIdnaniSolver, "daqp": DaqpSolver, "proxqp": ProxqpSolver,
+           "osqp": OsqpSolver}[prof.backend]
     return cls(dict(prof.settings))  # type: ignore[return-value]
