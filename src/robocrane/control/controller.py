@@ -66,6 +66,7 @@ from robocrane.control.solvers import (
 )
 from robocrane.crane import Crane
 from robocrane.devices.interfaces import (
+    STOPPING_FAULTS,
     AnalogInputs,
     Clock,
     DriveMode,
@@ -291,6 +292,7 @@ class Controller:
         self.n_clear = 0
         self.cycle = 0
         self.analog_buf = np.zeros(16)
+        self.sense_out = np.zeros(3)
         self.axes = z6()
         self.buttons_prev: frozenset[int] = frozenset()
         self.drive_status = DriveStatus()
@@ -313,6 +315,12 @@ class Controller:
         self._fs_scale = fs.scale_v_per_m if fs else 1.0
         self._fs_stiffness = fs.stiffness_n_m if fs else 0.0
         self.auto_twist: FloatArray | None = None
+        dev = self.devices
+        self.sense_params = np.array([
+            self.dt, self.settings.encoder_jump_m, self.settings.force_range_n,
+            float(self._fs_channel), self._fs_offset, self._fs_scale, self._fs_stiffness,
+            dev.load_cell_offset_v, dev.load_cell_scale_v_per_n,
+            1.0 if dev.analog is not None else 0.0, float(int(STOPPING_FAULTS))])
 
     # -- lifecycle ---------------------------------------------------------------
     def start(self) -> None:
@@ -376,34 +384,23 @@ class Controller:
         st.t_s = dev.clock.now()
         # 1. sense
         dev.drives.read_counts(self.raw_counts)
-        jump = kernels.unwrap_lengths(self.raw_counts, self.last_raw, self.counts, self.bits,
-                                      self.cpm, self.home_lengths, self.lengths_meas,
-                                      self.lengths_prev, self.lspeed_meas, dt)
-        fz = 0.0
         if dev.analog is not None:
             dev.analog.read(self.analog_buf)
-            fz = kernels.analog_sense(self.analog_buf, self._fs_channel, self._fs_offset,
-                                      self._fs_scale, self._fs_stiffness, self.cells,
-                                      dev.load_cell_offset_v, dev.load_cell_scale_v_per_n,
-                                      self.t_meas)
-        st.force_z_n = fz
         op = dev.operator.read()
+        ds = dev.drives.status(self.drive_status)
+        sense_out = self.sense_out
+        code = kernels.sense(self.raw_counts, self.last_raw, self.counts, self.bits, self.cpm,
+                             self.home_lengths, self.lengths_meas, self.lengths_prev,
+                             self.lspeed_meas, self.analog_buf, self.cells, self.t_meas,
+                             ds.fault_flags, op.axes, self.axes, self.sense_params, sense_out)
+        fz = float(sense_out[1])
+        st.force_z_n = fz
         stale = op.stale or (st.t_s - op.t_s) > self.settings.operator_timeout_s
         st.stale_input = stale
-        ds = dev.drives.status(self.drive_status)
         mode = self.mode.mode
-        if mode not in (Mode.FAULT, Mode.STOPPED):
-            if not math.isfinite(jump) or jump > self.settings.encoder_jump_m:
-                self._fault(f"encoder jump of {jump:.3f} m in one cycle")
-            elif not (math.isfinite(fz) and abs(fz) < self.settings.force_range_n):
-                self._fault(f"contact-force reading out of range ({fz})")
-            elif mode != Mode.OFF and ds.fault_flags.any() and ds.any_fault:
-                # (disabled drives may report old faults; they are reset on servo-on)
-                self._fault("drive fault: " + "; ".join(ds.describe()))
-            elif not math.isfinite(float(op.axes.sum())):
-                self._fault("operator input is not finite")
-            elif len(self.cells) and not math.isfinite(float(self.t_meas.sum())):
-                self._fault("a load-cell reading is not finite")
+        if (code != kernels.SENSE_OK or (sense_out[2] != 0.0 and mode != Mode.OFF)) and \
+                mode != Mode.FAULT and mode != Mode.STOPPED:
+            self._sense_fault(code, mode, float(sense_out[0]), fz, ds)
         t1 = clock()
         st.timings_s[0] = t1 - t0
         # 2. estimate
@@ -429,10 +426,8 @@ class Controller:
             self._idle_outputs(st)
             st.timings_s[2] = clock() - t2
             return
-        if stale:
+        if stale:  # (the sense stage copied the axes)
             self.axes[:] = 0.0
-        else:
-            self.axes[:] = op.axes
         self._desired_twist(mode, fz)
         t3 = clock()
         st.timings_s[2] = t3 - t2
@@ -508,6 +503,21 @@ class Controller:
         # 7. output
         self._output()
         st.timings_s[6] = clock() - t6
+
+    def _sense_fault(self, code: int, mode: Mode, jump: float, fz: float,
+                     ds: DriveStatus) -> None:
+        """Latch the first failed plausibility check of the sense stage (in this order)."""
+        if code == kernels.SENSE_JUMP:
+            self._fault(f"encoder jump of {jump:.3f} m in one cycle")
+        elif code == kernels.SENSE_FORCE:
+            self._fault(f"contact-force reading out of range ({fz})")
+        elif mode != Mode.OFF and ds.any_fault:
+            # (disabled drives may report old faults; they are reset on servo-on)
+            self._fault("drive fault: " + "; ".join(ds.describe()))
+        elif code == kernels.SENSE_AXES:
+            self._fault("operator input is not finite")
+        elif code == kernels.SENSE_CELLS:
+            self._fault("a load-cell reading is not finite")
 
     # -- decide helpers ------------------------------------------------------------
     def _desired_twist(self, mode: Mode, fz: float) -> None:

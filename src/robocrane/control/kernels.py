@@ -188,6 +188,67 @@ def unwrap_lengths(raw, last_raw, total, bits, cpm, home_lengths, lengths, lengt
     return worst
 
 
+SENSE_OK = 0
+SENSE_JUMP = 1
+SENSE_FORCE = 2
+SENSE_DRIVE = 3
+SENSE_AXES = 4
+SENSE_CELLS = 5
+#: layout of the sense stage's scalar parameters (:func:`sense`)
+SENSE_PARAMS = ("dt", "encoder_jump_m", "force_range_n", "fs_channel", "fs_offset_v",
+                "fs_scale_v_per_m", "fs_stiffness_n_m", "cell_offset_v", "cell_scale_v_per_n",
+                "has_analog", "stopping_fault_mask")
+
+
+@njit(cache=True)
+def sense(raw, last_raw, total, bits, cpm, home_lengths, lengths, lengths_prev, lspeed,
+          volts, cells, t_meas, fault_flags, axes_in, axes, params,
+          out):  # pragma: no cover - compiled
+    """The sense stage's arithmetic in one call: :func:`unwrap_lengths`, :func:`analog_sense`
+    (when ``params`` says there are analog inputs), the operator axes copied into ``axes``,
+    and the plausibility checks in the controller's order.
+
+    ``out`` receives ``(largest length change [m], contact force [N], any stopping drive
+    fault)``. Returns the first failed check (``SENSE_JUMP``, ``SENSE_FORCE``,
+    ``SENSE_AXES``, ``SENSE_CELLS``; ``SENSE_DRIVE`` is reported through ``out[2]`` for
+    the caller to weigh against the mode) or ``SENSE_OK``.
+    """
+    dt = params[0]
+    jump = unwrap_lengths(raw, last_raw, total, bits, cpm, home_lengths, lengths, lengths_prev,
+                          lspeed, dt)
+    fz = 0.0
+    if params[9] != 0.0:
+        fz = analog_sense(volts, np.int64(params[3]), params[4], params[5], params[6], cells,
+                          params[7], params[8], t_meas)
+    mask = np.int64(params[10])
+    drive = 0.0
+    for i in range(fault_flags.shape[0]):
+        if fault_flags[i] & mask:
+            drive = 1.0
+    axes_ok = True
+    for i in range(6):
+        v = axes_in[i]
+        axes[i] = v
+        if not math.isfinite(v):
+            axes_ok = False
+    cells_ok = True
+    for i in range(cells.shape[0]):
+        if not math.isfinite(t_meas[i]):
+            cells_ok = False
+    out[0] = jump
+    out[1] = fz
+    out[2] = drive
+    if not math.isfinite(jump) or jump > params[1]:
+        return SENSE_JUMP
+    if not (math.isfinite(fz) and abs(fz) < params[2]):
+        return SENSE_FORCE
+    if not axes_ok:
+        return SENSE_AXES
+    if not cells_ok:
+        return SENSE_CELLS
+    return SENSE_OK
+
+
 @njit(cache=True)
 def setpoint_counts(lengths, home_lengths, cpm, bits, out):  # pragma: no cover - compiled
     """Cable-length set-points → raw counter values (rounded, wrapped to ``bits``)."""

@@ -28,6 +28,9 @@ PROFILE_OK = 0
 PROFILE_FINISHED = 1
 PROFILE_ERROR = 2
 
+_WORKING = Result.Working
+_FINISHED = Result.Finished
+
 
 class WinchProfiles:
     """Six-DOF ruckig generator for the cable lengths, preallocated once.
@@ -49,15 +52,38 @@ class WinchProfiles:
         self._inp.max_jerk = [lim.cable_jerk_m_s3] * 6
         self._inp.synchronization = Synchronization.Phase
         self.position = np.zeros(6)
-        self.velocity = np.zeros(6)
-        self.acceleration = np.zeros(6)
+        self._velocity = np.zeros(6)
+        self._acceleration = np.zeros(6)
+        # velocity and acceleration are copied out of ruckig only when asked for (the
+        # position output needs neither)
+        self._fresh = False
         self.calculation_us = 0.0
+
+    @property
+    def velocity(self) -> FloatArray:
+        """Set-point cable speeds of the current cycle [m/s]."""
+        if self._fresh:
+            self._copy_out()
+        return self._velocity
+
+    @property
+    def acceleration(self) -> FloatArray:
+        """Set-point cable accelerations of the current cycle [m/s²]."""
+        if self._fresh:
+            self._copy_out()
+        return self._acceleration
+
+    def _copy_out(self) -> None:
+        self._velocity[:] = self._out.new_velocity
+        self._acceleration[:] = self._out.new_acceleration
+        self._fresh = False
 
     def reset(self, lengths: FloatArray) -> None:
         """Start at rest at ``lengths`` [m] (e.g. the measured lengths when servo turns on)."""
         self.position[:] = lengths
-        self.velocity[:] = 0.0
-        self.acceleration[:] = 0.0
+        self._velocity[:] = 0.0
+        self._acceleration[:] = 0.0
+        self._fresh = False
         self._inp.current_position = self.position.tolist()
         self._inp.current_velocity = [0.0] * 6
         self._inp.current_acceleration = [0.0] * 6
@@ -76,7 +102,7 @@ class WinchProfiles:
             res = self._otg.update(inp, self._out)
         except RuckigError:
             res = Result.Error
-        if res not in (Result.Working, Result.Finished):
+        if res is not _WORKING and res is not _FINISHED:
             # phase synchronisation can fail on degenerate (near-zero) motions:
             # fall back to time synchronisation for this cycle
             inp.synchronization = Synchronization.Time
@@ -86,12 +112,11 @@ class WinchProfiles:
                 res = Result.Error
             finally:
                 inp.synchronization = Synchronization.Phase
-            if res not in (Result.Working, Result.Finished):
+            if res is not _WORKING and res is not _FINISHED:
                 return PROFILE_ERROR
         out = self._out
         self.position[:] = out.new_position
-        self.velocity[:] = out.new_velocity
-        self.acceleration[:] = out.new_acceleration
-        self.calculation_us = float(out.calculation_duration)
+        self._fresh = True
+        self.calculation_us = out.calculation_duration
         out.pass_to_input(inp)
-        return PROFILE_FINISHED if res == Result.Finished else PROFILE_OK
+        return PROFILE_FINISHED if res is _FINISHED else PROFILE_OK
