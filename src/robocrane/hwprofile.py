@@ -15,7 +15,7 @@ unknown keys are rejected, so a typo cannot silently fall back to a default.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any, Literal, cast
@@ -28,13 +28,13 @@ from robocrane.errors import ConfigError
 
 DriveBackend = Literal["sim", "canopen"]
 TorqueBackend = Literal["sim", "canopen"]
-AnalogBackend = Literal["sim", "none"]
+AnalogBackend = Literal["sim", "canopen", "none"]
 OperatorBackend = Literal["scripted", "spaceball", "stewart-joystick", "none"]
 ClockBackend = Literal["sim", "monotonic"]
 
 DRIVE_BACKENDS: tuple[DriveBackend, ...] = ("sim", "canopen")
 TORQUE_BACKENDS: tuple[TorqueBackend, ...] = ("sim", "canopen")
-ANALOG_BACKENDS: tuple[AnalogBackend, ...] = ("sim", "none")
+ANALOG_BACKENDS: tuple[AnalogBackend, ...] = ("sim", "canopen", "none")
 OPERATOR_BACKENDS: tuple[OperatorBackend, ...] = ("scripted", "spaceball", "stewart-joystick",
                                                   "none")
 CLOCK_BACKENDS: tuple[ClockBackend, ...] = ("sim", "monotonic")
@@ -80,12 +80,18 @@ class CanopenSettings:
         channel: bus channel (``"can0"``).
         bitrate: bus bit rate [bit/s].
         node_ids: node id of the drive of cable 1..6.
+        units_per_count: drive position units per encoder count of the crane
+            model, per drive (velocities and accelerations scale alike); 1 when
+            the drive reads the cable encoder itself.
+        sync_period_s: SYNC (PDO exchange) period [s]; None: the control period.
     """
 
     interface: str
     channel: str
     bitrate: int
     node_ids: tuple[int, ...]
+    units_per_count: tuple[float, ...] = (1.0,) * N_DRIVES
+    sync_period_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -123,13 +129,16 @@ class AnalogConfig:
     """``[analog]``: the A/D converter and what is wired to which channel (0..15).
 
     Attributes:
-        backend: ``"sim"`` or ``"none"`` (no A/D: no force sensor, load cells
-            or Stewart joystick).
+        backend: ``"sim"``, ``"canopen"`` (a CiA 401 analog input module on the
+            drives' bus) or ``"none"`` (no A/D: no force sensor, load cells or
+            Stewart joystick).
         range_v: input range ``±range_v`` [V]; readings clip there.
         force_sensor_channel: the leaf-spring potentiometer's channel, or None.
         load_cell_channels: channels of the load cells of cables 1..6, or ().
         load_cell_scale_v_per_n, load_cell_offset_v: ``V = offset + scale·t``.
         joystick_channels: channels of the Stewart joystick's legs 1..6, or ().
+        node_id: the CiA 401 module's node id (``canopen`` only).
+        volts_per_unit: its 0x6401 reading → volts [V per unit] (``canopen`` only).
     """
 
     backend: AnalogBackend
@@ -139,6 +148,8 @@ class AnalogConfig:
     load_cell_scale_v_per_n: float
     load_cell_offset_v: float
     joystick_channels: tuple[int, ...]
+    node_id: int | None = None
+    volts_per_unit: float = 10.0 / 32767.0
 
 
 DEFAULT_ANALOG = AnalogConfig(
@@ -324,11 +335,19 @@ def _drives(root: _Table) -> DrivesConfig:
             raise t.fail("node_ids", f"CANopen node ids are 1..127, got {ids}")
         if len(set(ids)) != N_DRIVES:
             raise t.fail("node_ids", f"node ids must be distinct, got {ids}")
+        upc = t.array("units_per_count", (N_DRIVES,), 1.0, positive=True, broadcast_scalar=True)
+        sync = None
+        if t.has("sync_period_s"):
+            sync = t.number("sync_period_s", minimum=1e-4, maximum=0.1)
+        else:
+            t.raw("sync_period_s", None)
         canopen = CanopenSettings(
             t.string("interface", "socketcan"),
             t.string("channel", "can0"),
             t.integer("bitrate", 1_000_000, minimum=10_000, maximum=1_000_000),
             tuple(int(x) for x in ids),
+            tuple(float(x) for x in upc),
+            sync,
         )
     t.finish()
     return DrivesConfig(backend, ferr, canopen)
@@ -356,6 +375,9 @@ def _analog(root: _Table) -> AnalogConfig:
         t.number("load_cell_offset_v", 0.0),
         _channels(t, "joystick_channels", N_DRIVES),
     )
+    if backend == "canopen":
+        cfg = replace(cfg, node_id=t.integer("node_id", minimum=1, maximum=127),
+                      volts_per_unit=t.number("volts_per_unit", 10.0 / 32767.0, positive=True))
     used: dict[int, str] = {}
     named: list[tuple[str, list[int | None]]] = [
              ("force_sensor_channel", [cfg.force_sensor_channel]),
@@ -505,6 +527,18 @@ def load_hw_profile_data(data: dict[str, Any], file: str = "<string>") -> Hardwa
                                    "the canopen torque path needs canopen drives")
     if analog.backend == "sim":
         need_sim_drives("analog", "the simulated A/D")
+    if analog.backend == "canopen":
+        if drives.canopen is None:
+            raise HardwareProfileError(file, "analog.backend",
+                                       "the canopen A/D module sits on the drives' bus: it "
+                                       "needs canopen drives")
+        if analog.node_id in drives.canopen.node_ids:
+            raise HardwareProfileError(file, "analog.node_id",
+                                       f"node id {analog.node_id} is already a drive's")
+    if drives.canopen is not None and drives.canopen.sync_period_s is not None and (
+            drives.canopen.sync_period_s > timeouts.heartbeat_s):
+        raise HardwareProfileError(file, "drives.sync_period_s",
+                                   "must not exceed timeouts.heartbeat_s")
     if operator.backend == "stewart-joystick" and not analog.joystick_channels:
         raise HardwareProfileError(file, "analog.joystick_channels",
                                    "the Stewart joystick needs its six A/D channels")
