@@ -132,3 +132,24 @@ def test_bench_quick_runs(capsys: pytest.CaptureFixture[str]) -> None:
     names = [r["name"] for r in rows]
     assert code == 0 and any("FK warm" in n for n in names) and any("IK batch" in n for n in names)
     assert all(r["median"] > 0 for r in rows)
+
+
+def test_readme_command_lines_parse() -> None:
+    """Every ``robocrane …`` line in the README's shell blocks is a valid command line."""
+    import re
+    import shlex
+
+    from robocrane.cli import build_parser
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    lines = [ln.split("#", 1)[0].strip()
+             for block in re.findall(r"```sh\n(.*?)```", text, re.S) for ln in block.splitlines()]
+    commands = [ln for ln in lines if ln.startswith("robocrane ")]
+    assert len(commands) >= 10
+    parser = build_parser()
+    for line in commands:
+        words = shlex.split(re.sub(r"\[[^\]]*\]", "", line))[1:]  # drop [optional] parts
+        try:
+            parser.parse_args(words)
+        except SystemExit as exc:  # argparse's way of rejecting a line
+            raise AssertionError(f"README: {line!r} does not parse") from exc

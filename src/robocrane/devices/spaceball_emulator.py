@@ -37,11 +37,12 @@ import tty
 from collections import deque
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
-from typing import Final
+from typing import Any, Final
 
 from robocrane.devices.spaceball_protocol import SpaceballError
 
-__all__ = ["MODELS", "SpaceballEmulator", "encode_packet", "escape", "main"]
+__all__ = ["DEFAULT_LINK_DIR", "MODELS", "SpaceballEmulator", "add_arguments", "encode_packet",
+           "escape", "main", "run"]
 
 MODELS: Final = {
     # model: (reply to hm, firmware, firmware date, valid buttons)
@@ -623,6 +624,65 @@ class SpaceballEmulator:
             self._packet(b"E", b"\x44\x40")  # E10 command unrecognized
 
 
+DEFAULT_LINK_DIR: Final = "/tmp/robocrane-spaceball"
+"""Where ``robocrane devices spaceball-emulator`` puts its ``spaceball`` link by
+default: ``hw/sim-spaceball.toml`` names ``/tmp/robocrane-spaceball/spaceball``."""
+
+
+def add_arguments(ap: argparse.ArgumentParser, *, link_dir: str | None = None) -> None:
+    """The emulator's command-line options (shared by ``main`` and ``robocrane devices``)."""
+    ap.add_argument("--model", choices=sorted(MODELS), default="2003")
+    ap.add_argument("--boot-delay", type=float, default=2.0, help="seconds to the banner")
+    ap.add_argument("--crlf", action="store_true", help="end text lines with CR LF")
+    ap.add_argument("--leading-nuls", type=int, default=0, help="NULs before the banner")
+    ap.add_argument("--xoff-on-reset", action="store_true")
+    ap.add_argument("--handedness", choices=("left", "right"), default="left")
+    ap.add_argument("--link-dir", default=link_dir,
+                    help="directory for the 'spaceball' symlink (created if missing; "
+                    f"default: {link_dir or 'a new temporary directory'})")
+    ap.add_argument("--demo", action="store_true",
+                    help="push the ball to and fro along X (2 s pushed, 2 s at rest)")
+    ap.add_argument("--duration", type=float, default=None, metavar="S",
+                    help="stop after this long (default: until Ctrl-C)")
+
+
+def run(args: argparse.Namespace, out: Any = None) -> int:
+    """Run an emulator as ``args`` says until Ctrl-C (or ``--duration``); prints the
+    port path first. Returns the exit status 0."""
+    import sys
+
+    if args.link_dir is not None:
+        Path(args.link_dir).mkdir(parents=True, exist_ok=True)
+    emu = SpaceballEmulator(
+        args.model,
+        boot_delay_s=args.boot_delay,
+        crlf=args.crlf,
+        leading_nuls=args.leading_nuls,
+        xoff_on_reset=args.xoff_on_reset,
+        handedness=args.handedness,
+        link_dir=args.link_dir,
+    ).start()
+    print(emu.port, file=sys.stdout if out is None else out, flush=True)
+    t0 = time.monotonic()
+    t_end = math.inf if args.duration is None else t0 + args.duration
+    try:
+        while time.monotonic() < t_end:
+            time.sleep(0.05)
+            if args.demo:
+                phase = (time.monotonic() - t0) % 4.0
+                emu.move(
+                    (0.5 * math.sin(phase * math.pi / 2), 0, 0) if phase < 2 else (0, 0, 0),
+                    normalised=True,
+                )
+    except KeyboardInterrupt:
+        pass
+    finally:
+        emu.stop()
+        if args.link_dir is not None:
+            Path(args.link_dir, "spaceball").unlink(missing_ok=True)
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run an emulator until Ctrl-C; prints the port path first.
 
@@ -636,40 +696,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         prog="spaceball-emulator",
         description="Emulate a serial Spaceball on a pseudo-terminal; open the printed path.",
     )
-    ap.add_argument("--model", choices=sorted(MODELS), default="2003")
-    ap.add_argument("--boot-delay", type=float, default=2.0, help="seconds to the banner")
-    ap.add_argument("--crlf", action="store_true", help="end text lines with CR LF")
-    ap.add_argument("--leading-nuls", type=int, default=0, help="NULs before the banner")
-    ap.add_argument("--xoff-on-reset", action="store_true")
-    ap.add_argument("--handedness", choices=("left", "right"), default="left")
-    ap.add_argument("--link-dir", default=None, help="directory for the 'spaceball' symlink")
-    ap.add_argument("--demo", action="store_true", help="push the ball to and fro along X")
-    args = ap.parse_args(argv)
-    emu = SpaceballEmulator(
-        args.model,
-        boot_delay_s=args.boot_delay,
-        crlf=args.crlf,
-        leading_nuls=args.leading_nuls,
-        xoff_on_reset=args.xoff_on_reset,
-        handedness=args.handedness,
-        link_dir=args.link_dir,
-    ).start()
-    print(emu.port, flush=True)
-    t0 = time.monotonic()
-    try:
-        while True:
-            time.sleep(0.05)
-            if args.demo:
-                phase = (time.monotonic() - t0) % 4.0
-                emu.move(
-                    (0.5 * math.sin(phase * math.pi / 2), 0, 0) if phase < 2 else (0, 0, 0),
-                    normalised=True,
-                )
-    except KeyboardInterrupt:
-        pass
-    finally:
-        emu.stop()
-    return 0
+    add_arguments(ap)
+    return run(ap.parse_args(argv))
 
 
 if __name__ == "__main__":
