@@ -21,7 +21,14 @@ import numpy as np
 
 from robocrane.bench import percentile_row
 from robocrane.control.controller import STAGES, Controller
-from robocrane.control.solvers import BACKENDS, INF, STATUS_OK, RebuildSolver, make_solver
+from robocrane.control.solvers import (
+    BACKENDS,
+    DEFAULT_SOLVER,
+    INF,
+    STATUS_OK,
+    RebuildSolver,
+    make_solver,
+)
 
 SCRIPT = [
     (0.0, "button", "servo"),
@@ -100,7 +107,7 @@ def compare_solvers(qps: list[Any]) -> list[dict[str, Any]]:
 
 def run(quick: bool = False) -> list[dict[str, Any]]:
     seconds = 1.5 if quick else 3.0
-    tr, qps = _run(seconds, "daqp", record=True)
+    tr, qps = _run(seconds, DEFAULT_SOLVER, record=True)
     base, _ = _run(seconds, RebuildSolver("osqp"))
     rows = []
     steady = tr.t > 0.1
@@ -108,7 +115,7 @@ def run(quick: bool = False) -> list[dict[str, Any]]:
     btimes = base.status.timings_s[base.t > 0.1]
     for i, stage in enumerate(STAGES):
         if stage == "total":
-            row = percentile_row("control cycle total (daqp)", timings[:, i], "us",
+            row = percentile_row(f"control cycle total ({DEFAULT_SOLVER})", timings[:, i], "us",
                                  btimes[:, i], "baseline: qpsolvers.solve_qp osqp rebuilt "
                                  "every cycle")
         else:

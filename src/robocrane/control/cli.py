@@ -73,12 +73,18 @@ def _cmd_servo(args: argparse.Namespace) -> int:
         while t_end is None or t_next < t_end:
             st = ctl.step()
             now = clock.now()
-            if now - last_print >= 1.0:
+            if now - last_print >= args.print_every:
                 last_print = now
-                print(json.dumps({k: v for k, v in st.as_dict().items() if k != "timings_us"})
-                      if args.json else
-                      f"{now:9.2f} s  {st.mode.name.lower():9s} rate {st.rate:.1f}  margin "
-                      f"{st.min_margin_n:8.0f} N  {st.fault}", flush=True)
+                xyz = ctl.pose_est[:3, 3]
+                if args.json:
+                    row = {k: v for k, v in st.as_dict().items() if k != "timings_us"}
+                    row["position_m"] = [round(float(v), 5) for v in xyz]
+                    print(json.dumps(row), flush=True)
+                else:
+                    print(f"{now:9.2f} s  {st.mode.name.lower():9s} rate {st.rate:.1f}  at "
+                          f"({xyz[0]:+.3f}, {xyz[1]:+.3f}, {xyz[2]:+.3f}) m  margin "
+                          f"{st.min_margin_n:8.0f} N{'  STALE' if st.stale_input else ''}  "
+                          f"{st.fault}", flush=True)
             t_next += dt
             clock.sleep_until(t_next)
     except KeyboardInterrupt:
@@ -117,6 +123,8 @@ def _cmd_friction(args: argparse.Namespace) -> int:
 
 def register(sub: Any) -> None:
     """Add the controller's verbs to the ``robocrane`` command line."""
+    from robocrane.control.solvers import DEFAULT_SOLVER
+
     sp = sub.add_parser("simulate", help="run a scenario file on the simulated crane",
                         description="run a scenario file (TOML) on the simulated crane")
     sp.add_argument("scenario")
@@ -132,7 +140,7 @@ def register(sub: Any) -> None:
         sp.add_argument("--hw", default="sim", help="hardware profile (hw/NAME.toml or a path)")
         sp.add_argument("--model", default="nist-large")
         sp.add_argument("--payload", type=float, default=0.0, metavar="KG")
-        sp.add_argument("--solver", default="daqp")
+        sp.add_argument("--solver", default=DEFAULT_SOLVER)
         sp.add_argument("--json", action="store_true")
         sp.set_defaults(func=func)
         if name == "servo":
@@ -140,6 +148,8 @@ def register(sub: Any) -> None:
                             help="stop after this long (default: until Ctrl-C)")
             sp.add_argument("--servo-on", action="store_true",
                             help="turn the servo on at start (else wait for the operator)")
+            sp.add_argument("--print-every", type=float, default=1.0, metavar="S",
+                            help="status line period (default 1 s)")
         else:
             sp.add_argument("--write", action="store_true",
                             help="write the result into the profile's [calibration]")

@@ -51,11 +51,13 @@ from robocrane.control.qp import (
     P_CLEARANCE,
     QP_OK,
     TwistQP,
+    finish_qp_step,
     prepare_qp,
     prepare_solve_qp,
 )
 from robocrane.control.settings import ControllerSettings
 from robocrane.control.solvers import (
+    DEFAULT_SOLVER,
     INF,
     STATUS_OK,
     DaqpSolver,
@@ -183,7 +185,7 @@ class Controller:
     """
 
     def __init__(self, crane: Crane, devices: Devices,
-                 solver: SolverProfile | str | QPSolver = "daqp",
+                 solver: SolverProfile | str | QPSolver = DEFAULT_SOLVER,
                  settings: ControllerSettings | None = None, payload_mass: float = 0.0,
                  payload_com: tuple[float, float, float] | FloatArray = (0.0, 0.0, 0.0),
                  payload_size: tuple[float, float, float] | None = None) -> None:
@@ -286,7 +288,7 @@ class Controller:
         self.extra = z6()
         self.ws_state = np.empty(150)
         self.ws_check = np.empty(120)
-        self.step_info = np.zeros(3)
+        self.step_info = np.zeros(4)
         self.clear_grad = np.zeros((MAX_CLEARANCE_ROWS, 6))
         self.clear_d = np.zeros(MAX_CLEARANCE_ROWS)
         self.n_clear = 0
@@ -477,18 +479,18 @@ class Controller:
         st.timings_s[3] = t4 - t3
         # 5. exact check of the next commanded pose
         info = self.step_info
-        kernels.finish_step(self.pose_cmd, self.xi, dt, c.base_points, c.platform_points,
-                            c.gravity, self.masses, self.coms, self.extra, c.cables.t_min_n,
-                            c.cables.t_max_n, self.plane_n, self.plane_d,
-                            c.safety.min_plane_distance_m, s.max_halvings, self.pose_next,
-                            self.tensions_next, self.ws_check, self.w_mat, self.lspeed_cmd,
-                            self.lspeed_prev, self.xi_prev, self.lengths_next, info)
+        finish_qp_step(self.pose_cmd, self.xi, dt, c.base_points, c.platform_points, c.gravity,
+                       self.masses, self.coms, self.extra, c.cables.t_min_n, c.cables.t_max_n,
+                       self.plane_n, self.plane_d, c.safety.min_plane_distance_m,
+                       s.max_halvings, self.pose_next, self.tensions_next, self.ws_check,
+                       self.w_mat, self.lspeed_cmd, self.lspeed_prev, self.xi_prev,
+                       self.lengths_next, info, q.c, q.lower, q.upper, q.x, ok)
         frac = float(info[0])
         st.step_fraction = frac
         if frac > 0.0:
             st.min_margin_n = float(info[1])
             st.limiting_cable = int(info[2])
-        st.active = q.active_groups() if ok else 0
+        st.active = int(info[3])
         if frac < 1.0:
             st.active |= 1 << 6
         t5 = clock()

@@ -45,7 +45,13 @@ from numba import njit
 from numpy.typing import NDArray
 
 from robocrane.control.dualqp import GI_OK, gi_solve
-from robocrane.control.kernels import STATE_OK, active_mask, plane_rows, tension_state
+from robocrane.control.kernels import (
+    STATE_OK,
+    active_mask,
+    finish_step,
+    plane_rows,
+    tension_state,
+)
 from robocrane.control.solvers import INF, QPSolver
 
 FloatArray = NDArray[np.float64]
@@ -292,3 +298,21 @@ def prepare_solve_qp(pose, a, b, gravity, masses, coms, extra, w_mat, lengths, t
     for i in range(6):
         xi[i] = x[i]
     return QP_OK
+
+
+@njit(cache=True)
+def finish_qp_step(pose_cmd, xi, dt, a, b, gravity, masses, coms, extra, t_min, t_max, plane_n,
+                   plane_d, d_min, max_halvings, pose_next, tensions_next, ws, w_mat,
+                   lspeed_cmd, lspeed_prev, xi_prev, lengths_next, info, c, lower, upper, x,
+                   qp_ok):  # pragma: no cover - compiled
+    """The check stage in one call: :func:`~robocrane.control.kernels.finish_step`, then
+    (when the QP was solved) the bit mask of active constraint groups
+    (:meth:`TwistQP.active_groups`, tolerance 1e-7) into ``info[3]``."""
+    finish_step(pose_cmd, xi, dt, a, b, gravity, masses, coms, extra, t_min, t_max, plane_n,
+                plane_d, d_min, max_halvings, pose_next, tensions_next, ws, w_mat, lspeed_cmd,
+                lspeed_prev, xi_prev, lengths_next, info)
+    nv = x.shape[0]
+    mask = 0
+    if qp_ok:
+        mask = active_mask(c, lower[nv:], upper[nv:], x, INF, 1e-7, 6, ROW_CLEARANCE)
+    info[3] = mask

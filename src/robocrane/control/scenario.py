@@ -10,7 +10,7 @@ re-run exactly::
     seed = 0
     start_xyzrpy = [0.0, 0.0, 3.0, 0.0, 0.0, 0.0]   # optional (home when absent)
     hw = "sim"                      # hardware profile (hw/NAME.toml or a path)
-    solver = "daqp"                 # solver profile
+    solver = "gi"                   # solver profile
 
     [[events]]                      # the timeline of robocrane.simulate
     t_s = 0.0
@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 
 from robocrane.config import Table, read_toml
+from robocrane.control.solvers import DEFAULT_SOLVER
 from robocrane.errors import ConfigError
 from robocrane.poses import pose_from_xyzrpy
 
@@ -86,7 +87,7 @@ def load_scenario(path: str | Path) -> Scenario:
     seed = root.integer("seed", 0, minimum=0)
     start = root.array("start_xyzrpy", (6,)) if root.has("start_xyzrpy") else None
     hw = root.string("hw") if root.has("hw") else None
-    solver = root.string("solver", "daqp")
+    solver = root.string("solver", DEFAULT_SOLVER)
     root.string("description", "")
     events: list[tuple[float, str, Any]] = []
     for t in root.tables("events"):

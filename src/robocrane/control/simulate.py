@@ -41,6 +41,7 @@ from numpy.typing import NDArray
 from robocrane.control.controller import STAGES, Controller, Devices, StepStatus
 from robocrane.control.modes import MODE_NAMES, Mode, valid_command
 from robocrane.control.settings import ControllerSettings
+from robocrane.control.solvers import DEFAULT_SOLVER
 from robocrane.crane import Crane
 from robocrane.errors import RobocraneError
 
@@ -196,7 +197,7 @@ def simulate(
     *,
     payload_com: Sequence[float] = (0.0, 0.0, 0.0),
     hw: str | Path | None = None,
-    solver: Any = "daqp",
+    solver: Any = DEFAULT_SOLVER,
     settings: ControllerSettings | None = None,
     start_pose: Any = None,
     sim_payload_mass: float | None = None,

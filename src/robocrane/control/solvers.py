@@ -6,7 +6,8 @@ Every backend solves the same dense problem with a fixed structure::
 
 It is set up once with the structure and updated in place each cycle
 (``update`` then ``solve``); the primal solution lands in the preallocated
-``x`` array. Backends: ``daqp`` (dual active set; workspace reused),
+``x`` array. Backends: ``gi`` (the default: an in-house compiled Goldfarb–Idnani
+dual active set, :mod:`robocrane.control.dualqp`), ``daqp`` (dual active set; workspace reused),
 ``proxqp`` (proxsuite dense, warm-started), ``osqp`` (OSQP's persistent
 interface with tightened tolerances and warm start; the CSC pattern is dense
 so values update in place). Infinite bounds are passed as ±:data:`INF`.
@@ -14,7 +15,7 @@ so values update in place). Infinite bounds are passed as ±:data:`INF`.
 Solver profiles (``solvers/*.toml``)::
 
     name = "daqp"
-    backend = "daqp"          # daqp | proxqp | osqp
+    backend = "daqp"          # gi | daqp | proxqp | osqp
     [settings]                # passed to the backend (names as the backend spells them)
     primal_tol = 1e-9
 """
@@ -39,6 +40,8 @@ FloatArray = NDArray[np.float64]
 Backend = Literal["gi", "daqp", "proxqp", "osqp"]
 BACKENDS: tuple[Backend, ...] = ("gi", "daqp", "proxqp", "osqp")
 INF = 1e20
+DEFAULT_SOLVER = "gi"
+"""The profile the controller uses unless told otherwise (solvers/README.md: why)."""
 
 STATUS_OK = 0
 STATUS_FAILED = 1
