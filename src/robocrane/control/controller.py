@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from robocrane.control import kernels
+from robocrane.control import cycle, kernels
 from robocrane.control.clearance import ClearanceModel
 from robocrane.control.commands import (
     FRAME_BASE_ALIGNED,
@@ -43,17 +43,15 @@ from robocrane.control.commands import (
     operator_twist,
 )
 from robocrane.control.compensation import OMEGA_EPS_RAD_S, compensation_torques
+from robocrane.control.cycle import StatePack
 from robocrane.control.modes import MODE_NAMES, Mode, ModeState
 from robocrane.control.profiles import PROFILE_ERROR, WinchProfiles
 from robocrane.control.qp import (
     GROUPS,
-    MAX_CLEARANCE_ROWS,
     P_CLEARANCE,
     QP_OK,
     TwistQP,
-    finish_qp_step,
     prepare_qp,
-    prepare_solve_qp,
 )
 from robocrane.control.settings import ControllerSettings
 from robocrane.control.solvers import (
@@ -96,6 +94,11 @@ TENSION_KI_1_S = 20.0
 """Integral gain of the load-cell tension loop [1/s]."""
 TENSION_INT_LIMIT_N = 500.0
 """Anti-windup bound of the tension loop's integrator [N]."""
+
+FK_TOL_M = 1e-10
+"""Forward-kinematics tolerance of the estimate [m]."""
+FK_MAX_ITERATIONS = 20
+"""Newton iterations the estimate may take."""
 
 STAGES = ("sense", "estimate", "decide", "qp", "check", "shape", "output", "total")
 
@@ -208,25 +211,41 @@ class Controller:
         self.dt = s.period_s
         lim = crane.limits
         self.lim = lim
-        self.cpm = np.array(crane.encoders.counts_per_m, dtype=np.float64)
+        # the arrays the compiled stages use live in two contiguous buffers
+        self.pack = pk = StatePack()
+        self.cpm = pk.f("cpm", crane.encoders.counts_per_m)
         self.bits = crane.encoders.counter_bits
-        self.home_lengths = crane.cable_lengths(crane.home)
-        self.masses = np.array([crane.platform.mass_kg, float(payload_mass)])
-        self.coms = np.vstack([crane.platform.com_m, np.asarray(payload_com, dtype=np.float64)])
+        self.home_lengths = pk.f("home_lengths", crane.cable_lengths(crane.home))
+        self.masses = pk.f("masses", [crane.platform.mass_kg, float(payload_mass)])
+        self.coms = pk.f("coms", np.vstack([crane.platform.com_m,
+                                            np.asarray(payload_com, dtype=np.float64)]))
         self.payload_mass = float(payload_mass)
-        self.plane_n, self.plane_d = crane.upper_plane()
+        plane_n, self.plane_d = crane.upper_plane()
+        self.plane_n = pk.f("plane_n", plane_n)
         self.t_lo = crane.cables.t_min_n + crane.safety.tension_margin_n
         self.t_hi = crane.cables.t_max_n - crane.safety.tension_margin_n
         self.tools = tuple(sorted(crane.tools))
         self.mode = ModeState(rate=s.rate, rate_step=s.rate_step,
                               tool=self.tools[0] if self.tools else "")
         self.qp = TwistQP(solver if hasattr(solver, "solve") else
-                          make_solver(solver))  # type: ignore[arg-type]
+                          make_solver(solver),  # type: ignore[arg-type]
+                          arrays=(pk.f("h"), pk.f("g"), pk.f("c"), pk.f("lower"),
+                                  pk.f("upper")))
         self.qp_log: list[tuple[FloatArray, ...]] | None = None
-        # the compiled in-house solver is called from the compiled QP preparation
+        # the compiled in-house solver is called from the compiled QP preparation; its
+        # solution and workspaces move into the pack
         self._gi = self.qp.solver if isinstance(self.qp.solver, GoldfarbIdnaniSolver) else None
-        self.weights = np.array(s.qp.tracking, dtype=np.float64)
+        if self._gi is not None:
+            gi = self._gi
+            gi.x = self.qp.x = pk.f("x", gi.x)
+            gi.ws = pk.f("gi_ws", gi.ws)
+            gi.iws = pk.i("gi_iws", gi.iws)
+            gi.scratch = pk.f("gi_scratch", gi.scratch)
+            gi.settings = pk.f("gi_settings", gi.settings)
+        self._x = pk.f("x")
+        self.weights = pk.f("weights", s.qp.tracking)
         self.profiles = WinchProfiles(crane, self.dt)
+        self.profiles.position = pk.f("sp_position", self.profiles.position)
         payload_half = None if payload_size is None else np.asarray(payload_size, float) / 2.0
         if payload_half is not None and (payload_half.shape != (3,) or
                                          not np.all(payload_half > 0)):
@@ -241,11 +260,26 @@ class Controller:
         self.viscous = np.array(s.friction_viscous_nm_s or w.viscous_friction_nm_s,
                                 dtype=np.float64)
         self._alloc()
-        self.qp_params = np.array([
+        self.qp_params = pk.f("qp_params", [
             s.qp.smoothness, s.qp.slack, s.qp.regularisation, s.qp.damper_gain, self.dt,
             self.t_lo, self.t_hi, lim.cable_speed_m_s, lim.cable_accel_m_s2,
             crane.safety.min_plane_distance_m, s.clearance_m, lim.platform_speed_m_s,
             lim.platform_angular_speed_rad_s, s.qp.direction_weight])
+        pk.f("base_points", crane.base_points)
+        pk.f("platform_points", crane.platform_points)
+        pk.f("gravity", crane.gravity)
+        sc = pk.f("scalars")
+        sc[cycle.SC_T_MIN] = crane.cables.t_min_n
+        sc[cycle.SC_T_MAX] = crane.cables.t_max_n
+        sc[cycle.SC_D_MIN] = crane.safety.min_plane_distance_m
+        sc[cycle.SC_PLANE_D] = self.plane_d
+        sc[cycle.SC_FK_TOL] = FK_TOL_M
+        sc[cycle.SC_FK_MAX_RES] = s.fk_max_residual_m
+        isc = pk.i("iscalars")
+        isc[cycle.IS_BITS] = self.bits
+        isc[cycle.IS_N_CELLS] = len(self.cells)
+        isc[cycle.IS_MAX_HALVINGS] = s.max_halvings
+        isc[cycle.IS_FK_MAX_IT] = FK_MAX_ITERATIONS
         self.board_v_counts = np.abs(self.cpm) * (lim.cable_speed_m_s * BOARD_SPEED_FACTOR)
         self.board_a_counts = np.abs(self.cpm) * (lim.cable_accel_m_s2 * BOARD_ACCEL_FACTOR)
         self.status = StepStatus(rate=s.rate)
@@ -253,49 +287,52 @@ class Controller:
 
     # -- construction ------------------------------------------------------------
     def _alloc(self) -> None:
+        pk = self.pack
         z6 = lambda: np.zeros(6)  # noqa: E731
-        self.raw_counts = np.zeros(6, dtype=np.int64)
-        self.counts = np.zeros(6, dtype=np.int64)
+        home = self.crane.home
+        self.raw_counts = pk.i("raw_counts")
+        self.counts = pk.i("counts")
         self.prev_counts = np.zeros(6, dtype=np.int64)
-        self.last_raw = np.zeros(6, dtype=np.int64)
-        self.lengths_meas = z6()
-        self.lengths_prev = z6()
-        self.lspeed_meas = z6()
-        self.pose_est = np.array(self.crane.home)
-        self.pose_guess = np.array(self.crane.home)
-        self.pose_cmd = np.array(self.crane.home)
-        self.pose_next = np.array(self.crane.home)
-        self.pose_ref = np.array(self.crane.home)  # stiffness-mode reference
+        self.last_raw = pk.i("last_raw")
+        self.lengths_meas = pk.f("lengths_meas")
+        self.lengths_prev = pk.f("lengths_prev")
+        self.lspeed_meas = pk.f("lspeed_meas")
+        self.pose_est = pk.f("pose_est", home)
+        self.pose_guess = pk.f("pose_guess", home)
+        self.pose_cmd = pk.f("pose_cmd", home)
+        self.pose_next = pk.f("pose_next", home)
+        self.pose_ref = np.array(home)  # stiffness-mode reference
         self.twist_est = z6()
-        self.xi_des = z6()
-        self.xi_prev = z6()
-        self.xi = z6()
-        self.lspeed_cmd = z6()
-        self.lspeed_prev = z6()
-        self.lengths_cmd = z6()
-        self.lengths_next = z6()
-        self.setpoint_counts = np.zeros(6, dtype=np.int64)
+        self.xi_des = pk.f("xi_des")
+        self.xi_prev = pk.f("xi_prev")
+        self.xi = pk.f("xi")
+        self.lspeed_cmd = pk.f("lspeed_cmd")
+        self.lspeed_prev = pk.f("lspeed_prev")
+        self.lengths_cmd = pk.f("lengths_cmd")
+        self.lengths_next = pk.f("lengths_next")
+        self.setpoint_counts = pk.i("setpoint_counts")
         self.v_counts = z6()
         self.a_counts = z6()
         self.torques = z6()
-        self.tensions_cmd = z6()
-        self.tensions_next = z6()
+        self.tensions_cmd = pk.f("tensions_cmd")
+        self.tensions_next = pk.f("tensions_next")
         self.tens_des = z6()
-        self.w_mat = np.zeros((6, 6))
-        self.j_t = np.zeros((6, 6))
-        self.attach_r = np.zeros((6, 3))
-        self.plane_dist = z6()
-        self.extra = z6()
-        self.ws_state = np.empty(150)
-        self.ws_check = np.empty(120)
-        self.step_info = np.zeros(4)
-        self.clear_grad = np.zeros((MAX_CLEARANCE_ROWS, 6))
-        self.clear_d = np.zeros(MAX_CLEARANCE_ROWS)
+        self.w_mat = pk.f("w_mat")
+        self.j_t = pk.f("j_t")
+        self.attach_r = pk.f("attach_r")
+        self.plane_dist = pk.f("plane_dist")
+        self.extra = pk.f("extra")
+        self.ws_state = pk.f("ws_state")
+        self.ws_check = pk.f("ws_check")
+        self.step_info = pk.f("step_info")
+        self.clear_grad = pk.f("clear_grad")
+        self.clear_d = pk.f("clear_d")
         self.n_clear = 0
         self.cycle = 0
-        self.analog_buf = np.zeros(16)
-        self.sense_out = np.zeros(3)
-        self.axes = z6()
+        self.analog_buf = pk.f("analog_buf")
+        self.sense_out = pk.f("sense_out")
+        self.axes = pk.f("axes")
+        self.fk_info = pk.f("fk_info")
         self.buttons_prev: frozenset[int] = frozenset()
         self.drive_status = DriveStatus()
         self.halted = False
@@ -305,10 +342,12 @@ class Controller:
         self.tau_int = np.zeros(6)
         self._disable_at: float | None = None
         self.t_int = np.zeros(6)
-        self.t_meas = np.full(6, np.nan)
-        self.t_lo_est = np.zeros(6)
-        self.t_hi_est = np.zeros(6)
-        self.cells = np.array(self.devices.load_cell_channels, dtype=np.int64)
+        self.t_meas = pk.f("t_meas", np.nan)
+        self.t_lo_est = pk.f("t_lo_est")
+        self.t_hi_est = pk.f("t_hi_est")
+        cells = np.array(self.devices.load_cell_channels, dtype=np.int64)
+        self.cells = pk.i("cells")[: len(cells)]
+        self.cells[:] = cells
         self.use_cells = bool(len(self.cells))
         fs = self.crane.force_sensor
         fc = self.devices.force_channel
@@ -318,7 +357,7 @@ class Controller:
         self._fs_stiffness = fs.stiffness_n_m if fs else 0.0
         self.auto_twist: FloatArray | None = None
         dev = self.devices
-        self.sense_params = np.array([
+        self.sense_params = pk.f("sense_params", [
             self.dt, self.settings.encoder_jump_m, self.settings.force_range_n,
             float(self._fs_channel), self._fs_offset, self._fs_scale, self._fs_stiffness,
             dev.load_cell_offset_v, dev.load_cell_scale_v_per_n,
@@ -380,7 +419,6 @@ class Controller:
     def _step(self, st: StepStatus, t0: float) -> None:
         clock = time.perf_counter
         dev = self.devices
-        dt = self.dt
         if not self._started:
             self.start()
         st.t_s = dev.clock.now()
@@ -391,10 +429,8 @@ class Controller:
         op = dev.operator.read()
         ds = dev.drives.status(self.drive_status)
         sense_out = self.sense_out
-        code = kernels.sense(self.raw_counts, self.last_raw, self.counts, self.bits, self.cpm,
-                             self.home_lengths, self.lengths_meas, self.lengths_prev,
-                             self.lspeed_meas, self.analog_buf, self.cells, self.t_meas,
-                             ds.fault_flags, op.axes, self.axes, self.sense_params, sense_out)
+        pk = self.pack
+        code = cycle.sense_stage(pk.fbuf, pk.ibuf, ds.fault_flags, op.axes)
         fz = float(sense_out[1])
         st.force_z_n = fz
         stale = op.stale or (st.t_s - op.t_s) > self.settings.operator_timeout_s
@@ -406,13 +442,12 @@ class Controller:
         t1 = clock()
         st.timings_s[0] = t1 - t0
         # 2. estimate
-        status, iters, resid = self.crane.forward_kinematics_into(
-            self.lengths_meas, self.pose_guess, self.pose_est, 1e-10, 20)
-        st.fk_iterations = iters
-        st.fk_residual_m = resid
-        if status == 0 or resid <= self.settings.fk_max_residual_m:
-            self.pose_guess[:] = self.pose_est
-        elif self.mode.mode not in (Mode.FAULT, Mode.STOPPED):
+        # (the guess moves to the estimate when it converged or its residual is small)
+        accepted = cycle.estimate_stage(pk.fbuf, pk.ibuf)
+        fk_info = self.fk_info
+        st.fk_iterations = int(fk_info[1])
+        st.fk_residual_m = resid = float(fk_info[2])
+        if not accepted and self.mode.mode not in (Mode.FAULT, Mode.STOPPED):
             self._fault(f"forward kinematics failed (residual {resid:.2e} m)")
         t2 = clock()
         st.timings_s[1] = t2 - t1
@@ -441,19 +476,10 @@ class Controller:
         # 4. qp at the commanded pose
         c = self.crane
         self._clearance(mode)
-        s = self.settings
         q = self.qp
         self.qp_params[P_CLEARANCE] = self._clearance_target(mode)
-        gi = self._gi
-        if gi is not None:
-            ok = prepare_solve_qp(
-                self.pose_cmd, c.base_points, c.platform_points, c.gravity, self.masses,
-                self.coms, self.extra, self.w_mat, self.lengths_cmd, self.tensions_cmd, self.j_t,
-                self.ws_state, self.plane_n, self.plane_d, self.attach_r, self.plane_dist,
-                self.t_meas, self.use_cells, self.t_lo_est, self.t_hi_est, q.h, q.g, q.c,
-                q.lower, q.upper, self.xi_des, self.xi_prev, self.lspeed_prev, self.clear_grad,
-                self.clear_d, self.n_clear, self.weights, self.qp_params, gi.x, gi.ws, gi.iws,
-                gi.settings, gi.scratch, self.xi) == QP_OK
+        if self._gi is not None:
+            ok = cycle.qp_stage(pk.fbuf, pk.ibuf, self.n_clear, self.use_cells) == QP_OK
             if self.qp_log is not None:  # recording for the solver comparison (off by default)
                 self.qp_log.append((q.h.copy(), q.g.copy(), q.c.copy(), q.lower.copy(),
                                     q.upper.copy()))
@@ -474,17 +500,13 @@ class Controller:
                 self.xi[:] = q.x[:6]
             else:
                 self.xi[:] = 0.0
+            self._x[:] = q.x  # (the check stage reads the solution from the pack)
         st.qp_ok = ok
         t4 = clock()
         st.timings_s[3] = t4 - t3
         # 5. exact check of the next commanded pose
         info = self.step_info
-        finish_qp_step(self.pose_cmd, self.xi, dt, c.base_points, c.platform_points, c.gravity,
-                       self.masses, self.coms, self.extra, c.cables.t_min_n, c.cables.t_max_n,
-                       self.plane_n, self.plane_d, c.safety.min_plane_distance_m,
-                       s.max_halvings, self.pose_next, self.tensions_next, self.ws_check,
-                       self.w_mat, self.lspeed_cmd, self.lspeed_prev, self.xi_prev,
-                       self.lengths_next, info, q.c, q.lower, q.upper, q.x, ok)
+        cycle.check_stage(pk.fbuf, pk.ibuf, ok)
         frac = float(info[0])
         st.step_fraction = frac
         if frac > 0.0:
@@ -602,8 +624,11 @@ class Controller:
             self._torque_output(prof.position, prof.velocity, prof.acceleration)
 
     def _setpoint_counts(self, lengths: FloatArray) -> None:
-        kernels.setpoint_counts(lengths, self.home_lengths, self.cpm, self.bits,
-                                self.setpoint_counts)
+        if lengths is self.profiles.position:  # (the pack's view)
+            cycle.output_stage(self.pack.fbuf, self.pack.ibuf)
+        else:
+            kernels.setpoint_counts(lengths, self.home_lengths, self.cpm, self.bits,
+                                    self.setpoint_counts)
 
     def _torque_output(self, l_sp: FloatArray, v_sp: FloatArray, a_sp: FloatArray) -> None:
         """Tcomp at the set-point pose plus a cable-space PD on the set-points."""

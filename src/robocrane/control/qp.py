@@ -208,14 +208,24 @@ def fill_qp(h, g, c, l, u, lb, ub,  # outputs  # pragma: no cover - compiled
 class TwistQP:
     """The per-cycle QP: arrays built once, rewritten in place, one persistent solver."""
 
-    def __init__(self, solver: QPSolver) -> None:
+    def __init__(self, solver: QPSolver,
+                 arrays: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
+                 | None = None) -> None:
+        """``arrays``: optional storage for ``(h, g, c, lower, upper)`` (shapes
+        ``(12, 12)``, ``(12,)``, ``(42, 12)``, ``(54,)``, ``(54,)``; e.g. views into
+        the controller's packed state), initialised here."""
         self.solver = solver
-        self.h = np.eye(N_VARS)
-        self.g = np.zeros(N_VARS)
-        self.c = np.zeros((N_ROWS, N_VARS))
+        if arrays is None:
+            arrays = (np.empty((N_VARS, N_VARS)), np.empty(N_VARS),
+                      np.empty((N_ROWS, N_VARS)), np.empty(N_VARS + N_ROWS),
+                      np.empty(N_VARS + N_ROWS))
+        self.h, self.g, self.c, self.lower, self.upper = arrays
+        self.h[:] = np.eye(N_VARS)
+        self.g[:] = 0.0
+        self.c[:] = 0.0
         # stacked bounds (variables first, then rows) with views for each part
-        self.lower = np.full(N_VARS + N_ROWS, -INF)
-        self.upper = np.full(N_VARS + N_ROWS, INF)
+        self.lower[:] = -INF
+        self.upper[:] = INF
         self.lb, self.l = self.lower[:N_VARS], self.lower[N_VARS:]
         self.ub, self.u = self.upper[:N_VARS], self.upper[N_VARS:]
         self.lb[:6], self.ub[:6] = -1.0, 1.0
