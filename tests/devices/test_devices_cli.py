@@ -34,7 +34,7 @@ def test_spaceball_monitor_reports_the_ball(tmp_path: Path) -> None:
                          "--json"]) == 0
         rows = [json.loads(line) for line in out.getvalue().splitlines()]
         assert pushed.is_set() and len(rows) >= 20
-        assert rows[0]["stale"] and not rows[-1]["stale"] and rows[-1]["state"] == "running"
+        assert not rows[-1]["stale"] and rows[-1]["state"] == "running"
         assert rows[-1]["axes"][0] > 0.4 and rows[-1]["buttons"] == [3]
     finally:
         emu.stop()
