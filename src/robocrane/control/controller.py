@@ -308,6 +308,7 @@ class Controller:
         self.xi = pk.f("xi")
         self.lspeed_cmd = pk.f("lspeed_cmd")
         self.lspeed_prev = pk.f("lspeed_prev")
+        self._lspeed_target = pk.f("lspeed_target")  # lspeed_cmd snapped (check stage)
         self.lengths_cmd = pk.f("lengths_cmd")
         self.lengths_next = pk.f("lengths_next")
         self.setpoint_counts = pk.i("setpoint_counts")
@@ -518,7 +519,7 @@ class Controller:
         t5 = clock()
         st.timings_s[4] = t5 - t4
         # 6. shape (lengths_next: the checked pose's cable lengths, from finish_step)
-        if self.profiles.update(self.lengths_next, self.lspeed_cmd) == PROFILE_ERROR:
+        if self.profiles.update_snapped(self.lengths_next, self._lspeed_target) == PROFILE_ERROR:
             self._fault("profile generator rejected its input")
             self._output_halt()
             return

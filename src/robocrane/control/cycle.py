@@ -21,6 +21,7 @@ from numpy.typing import ArrayLike, NDArray
 from robocrane._kernels import FK_WORKSPACE, fk_newton
 from robocrane.control.dualqp import workspace_sizes
 from robocrane.control.kernels import SENSE_PARAMS, sense, setpoint_counts
+from robocrane.control.profiles import SNAP_M_S
 from robocrane.control.qp import (
     MAX_CLEARANCE_ROWS,
     N_ROWS,
@@ -61,7 +62,7 @@ F_FIELDS: tuple[tuple[str, tuple[int, ...]], ...] = (
     ("x", (N_VARS,)), ("gi_ws", (GI_FLOATS,)), ("gi_scratch", (N_VARS,)), ("xi", (6,)),
     # check
     ("pose_next", (4, 4)), ("tensions_next", (6,)), ("ws_check", (120,)), ("lspeed_cmd", (6,)),
-    ("lengths_next", (6,)), ("step_info", (4,)),
+    ("lengths_next", (6,)), ("step_info", (4,)), ("lspeed_target", (6,)),
     # output
     ("sp_position", (6,)),
 )
@@ -143,6 +144,7 @@ _WS_CHECK = F_OFFSETS["ws_check"]
 _LS_CMD = F_OFFSETS["lspeed_cmd"]
 _L_NEXT = F_OFFSETS["lengths_next"]
 _STEP_INFO = F_OFFSETS["step_info"]
+_LS_TARGET = F_OFFSETS["lspeed_target"]
 _SP_POS = F_OFFSETS["sp_position"]
 _NV = N_VARS
 _NR = N_ROWS
@@ -249,7 +251,9 @@ def qp_stage(fb, ib, n_clear, use_cells):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def check_stage(fb, ib, qp_ok):  # pragma: no cover - compiled
-    """:func:`~robocrane.control.qp.finish_qp_step` on the packed state."""
+    """:func:`~robocrane.control.qp.finish_qp_step` on the packed state, then the
+    commanded cable speeds snapped as :meth:`WinchProfiles.update` does, into
+    ``lspeed_target``."""
     finish_qp_step(
         _m(fb, _POSE_CMD, 4, 4), fb[_XI:_XI + 6], fb[_QP_PARAMS + 4], _m(fb, _A, 6, 3),
         _m(fb, _B, 6, 3), fb[_GRAV:_GRAV + 3], fb[_MASSES:_MASSES + 2], _m(fb, _COMS, 2, 3),
@@ -260,6 +264,10 @@ def check_stage(fb, ib, qp_ok):  # pragma: no cover - compiled
         fb[_XI_PREV:_XI_PREV + 6], fb[_L_NEXT:_L_NEXT + 6], fb[_STEP_INFO:_STEP_INFO + 4],
         _m(fb, _C, _NR, _NV), fb[_LOWER:_LOWER + _NB], fb[_UPPER:_UPPER + _NB], fb[_X:_X + _NV],
         qp_ok)
+    # the profile generator's target speeds: tiny ones snapped to zero
+    for i in range(6):
+        v = fb[_LS_CMD + i]
+        fb[_LS_TARGET + i] = 0.0 if abs(v) < SNAP_M_S else v
 
 
 @njit(cache=True)

@@ -95,9 +95,18 @@ class WinchProfiles:
             ``PROFILE_OK``, ``PROFILE_FINISHED`` (target reached) or
             ``PROFILE_ERROR`` (ruckig rejected the input; the set-points hold).
         """
+        return self._update(target_position.tolist(),
+                            [0.0 if abs(v) < SNAP_M_S else v for v in target_velocity.tolist()])
+
+    def update_snapped(self, target_position: FloatArray, target_velocity: FloatArray) -> int:
+        """:meth:`update` for target speeds already snapped to zero below :data:`SNAP_M_S`
+        (the controller's check stage does it in compiled code)."""
+        return self._update(target_position.tolist(), target_velocity.tolist())
+
+    def _update(self, target_position: list[float], target_velocity: list[float]) -> int:
         inp = self._inp
-        inp.target_position = target_position.tolist()
-        inp.target_velocity = [0.0 if abs(v) < SNAP_M_S else v for v in target_velocity.tolist()]
+        inp.target_position = target_position
+        inp.target_velocity = target_velocity
         try:
             res = self._otg.update(inp, self._out)
         except RuckigError:

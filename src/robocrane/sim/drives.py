@@ -30,6 +30,8 @@ if TYPE_CHECKING:
 
 
 def _vector(x: object, name: str, dtype: type = np.float64) -> np.ndarray:
+    if type(x) is np.ndarray and x.dtype == dtype and x.shape == (N_DRIVES,):
+        return x  # (the common case, without np.asarray's conversion machinery)
     a: np.ndarray = np.asarray(x, dtype=dtype)
     if a.shape != (N_DRIVES,):
         raise RobocraneError(f"{name} must have shape (6,), got {a.shape}")
