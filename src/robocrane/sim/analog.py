@@ -53,9 +53,12 @@ class SimAnalogInputs:
     def __init__(self, plant: SimulatedCrane, config: AnalogConfig) -> None:
         self._plant = plant
         self.config = config
-        self._external = np.zeros(N_ANALOG_CHANNELS)
-        self._noise = np.zeros(N_ANALOG_CHANNELS)
-        self._nan = np.zeros(N_ANALOG_CHANNELS, dtype=np.bool_)
+        # one buffer for the compiled read (boards.analog_read): external voltages,
+        # noise, failed flags and the parameters
+        self._buf = np.zeros((4, N_ANALOG_CHANNELS))
+        self._external = self._buf[boards.A_EXTERNAL]
+        self._noise = self._buf[boards.A_NOISE]
+        self._nan = self._buf[boards.A_FAILED]
         self._cells = np.array(config.load_cell_channels, dtype=np.int64)
         fs = plant.crane.force_sensor
         if fs is None:
@@ -63,6 +66,17 @@ class SimAnalogInputs:
         self._sensor = fs
         ch = config.force_sensor_channel
         self._fs_channel = np.int64(-1 if ch is None else ch)
+        par = self._buf[boards.A_PARAMS]
+        par[boards.AP_CELL_OFFSET] = config.load_cell_offset_v
+        par[boards.AP_CELL_SCALE] = config.load_cell_scale_v_per_n
+        par[boards.AP_FS_CHANNEL] = self._fs_channel
+        par[boards.AP_FS_OFFSET] = fs.offset_v
+        par[boards.AP_FS_SCALE] = fs.scale_v_per_m
+        par[boards.AP_RANGE] = config.range_v
+        par[boards.AP_PLATE_Q] = plant.plate_qpos_index
+        par[boards.AP_TENSION_ROW] = k.S_T
+        self._state = plant.state
+        self._qpos = plant.qpos_view
 
     @property
     def n_channels(self) -> int:
@@ -78,7 +92,7 @@ class SimAnalogInputs:
 
     def set_nan(self, channel: int, failed: bool) -> None:
         """Make a channel read NaN (fault injection) or read again."""
-        self._nan[channel] = failed
+        self._nan[channel] = 1.0 if failed else 0.0
 
     @property
     def failed_channels(self) -> tuple[int, ...]:
@@ -87,13 +101,10 @@ class SimAnalogInputs:
 
     def read(self, out: FloatArray) -> FloatArray:
         """Fill ``out`` (16,) with the channel voltages [V]; return it."""
-        cfg, fs, plant = self.config, self._sensor, self._plant
+        plant = self._plant
         sigma = plant.options.noise.analog_v
         if sigma > 0.0:
             plant.rng.standard_normal(out=self._noise)
             self._noise *= sigma
-        fs_volts = fs.offset_v + fs.scale_v_per_m * plant.sensor_deflection_m()
-        boards.analog_into(out, self._external, self._noise, self._nan, self._cells,
-                           plant.state[k.S_T], cfg.load_cell_offset_v,
-                           cfg.load_cell_scale_v_per_n, self._fs_channel, fs_volts, cfg.range_v)
+        boards.analog_read(out, self._buf, self._cells, self._state, self._qpos)
         return out

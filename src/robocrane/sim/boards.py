@@ -251,3 +251,22 @@ def analog_into(out, external, noise, failed, cells, tensions, cell_offset, cell
         out[c] = min(max(out[c] + noise[c], -range_v), range_v)
         if failed[c]:
             out[c] = np.nan
+
+
+#: rows of the simulated A/D's buffer (:func:`analog_read`) and its parameters (last row)
+A_EXTERNAL, A_NOISE, A_FAILED, A_PARAMS = range(4)
+AP_CELL_OFFSET, AP_CELL_SCALE, AP_FS_CHANNEL, AP_FS_OFFSET, AP_FS_SCALE, AP_RANGE, \
+    AP_PLATE_Q, AP_TENSION_ROW = range(8)
+
+
+@njit(cache=True)
+def analog_read(out, buf, cells, state, qpos):  # pragma: no cover - compiled
+    """:func:`analog_into` with its inputs packed: ``buf`` rows are the external
+    voltages, the noise, the failed flags (non-zero: NaN) and the parameters
+    (``AP_*``); the force sensor's voltage comes from the plate's joint in ``qpos``
+    and the load-cell tensions from ``state``'s tension row."""
+    par = buf[A_PARAMS]
+    fs_volts = par[AP_FS_OFFSET] + par[AP_FS_SCALE] * -qpos[np.int64(par[AP_PLATE_Q])]
+    analog_into(out, buf[A_EXTERNAL], buf[A_NOISE], buf[A_FAILED], cells,
+                state[np.int64(par[AP_TENSION_ROW])], par[AP_CELL_OFFSET], par[AP_CELL_SCALE],
+                np.int64(par[AP_FS_CHANNEL]), fs_volts, par[AP_RANGE])

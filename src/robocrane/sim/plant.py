@@ -250,6 +250,16 @@ class SimulatedCrane:
             i = np.zeros((3, 3))
         return m, c, i
 
+    @property
+    def plate_qpos_index(self) -> int:
+        """Index of the force-sensor plate's joint in :attr:`qpos_view`."""
+        return self._plate_q
+
+    @property
+    def qpos_view(self) -> FloatArray:
+        """MuJoCo's ``qpos`` (a view, fixed for the plant's lifetime; read-only use)."""
+        return self._qpos
+
     # -- time ----------------------------------------------------------------------
     @property
     def time_s(self) -> float:
