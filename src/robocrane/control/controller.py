@@ -40,7 +40,6 @@ from robocrane.control.commands import (
     FRAME_BASE_ALIGNED,
     FRAME_NAMES,
     FRAME_TOOL,
-    operator_twist,
 )
 from robocrane.control.compensation import OMEGA_EPS_RAD_S, compensation_torques
 from robocrane.control.cycle import StatePack
@@ -275,6 +274,8 @@ class Controller:
         sc[cycle.SC_PLANE_D] = self.plane_d
         sc[cycle.SC_FK_TOL] = FK_TOL_M
         sc[cycle.SC_FK_MAX_RES] = s.fk_max_residual_m
+        sc[cycle.SC_V_PLAT] = lim.platform_speed_m_s
+        sc[cycle.SC_W_PLAT] = lim.platform_angular_speed_rad_s
         isc = pk.i("iscalars")
         isc[cycle.IS_BITS] = self.bits
         isc[cycle.IS_N_CELLS] = len(self.cells)
@@ -337,7 +338,7 @@ class Controller:
         self.buttons_prev: frozenset[int] = frozenset()
         self.drive_status = DriveStatus()
         self.halted = False
-        self.tool_pose = np.eye(4)
+        self.tool_pose = pk.f("tool_pose", np.eye(4))
         self.e6 = z6()
         self._tension_qp: DaqpSolver | None = None
         self.tau_int = np.zeros(6)
@@ -582,9 +583,8 @@ class Controller:
                     self.axes[i] = 0.0
         if ms.frame in (FRAME_TOOL, FRAME_BASE_ALIGNED) and ms.tool:
             self.tool_pose[:] = self.crane.tools[ms.tool]
-        operator_twist(self.axes, ms.rate, lim.platform_speed_m_s,
-                       lim.platform_angular_speed_rad_s, ms.frame, self.pose_cmd,
-                       self.tool_pose, self.xi_des)
+        # operator_twist on the pack (axes, pose_cmd, tool_pose -> xi_des)
+        cycle.twist_stage(self.pack.fbuf, ms.rate, ms.frame)
         if mode == Mode.FORCE:
             # admittance along platform Z: the operator keeps the other five axes
             rot = self.pose_cmd[:3, :3]

@@ -19,6 +19,7 @@ from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from robocrane._kernels import FK_WORKSPACE, fk_newton
+from robocrane.control.commands import operator_twist
 from robocrane.control.dualqp import workspace_sizes
 from robocrane.control.kernels import SENSE_PARAMS, sense, setpoint_counts
 from robocrane.control.profiles import SNAP_M_S
@@ -36,7 +37,8 @@ N_CHANNELS = 16
 GI_FLOATS, GI_INTS = workspace_sizes(N_VARS, N_ROWS)
 
 #: scalars in the float buffer (``scalars``)
-SCALARS = ("t_min", "t_max", "min_plane_distance", "plane_d", "fk_tol", "fk_max_residual")
+SCALARS = ("t_min", "t_max", "min_plane_distance", "plane_d", "fk_tol", "fk_max_residual",
+           "platform_speed", "platform_angular_speed")
 #: scalars in the int buffer (``iscalars``)
 ISCALARS = ("bits", "n_cells", "max_halvings", "fk_max_iterations")
 
@@ -52,6 +54,8 @@ F_FIELDS: tuple[tuple[str, tuple[int, ...]], ...] = (
     ("analog_buf", (N_CHANNELS,)), ("t_meas", (6,)), ("axes", (6,)), ("sense_out", (3,)),
     # estimate
     ("pose_est", (4, 4)), ("pose_guess", (4, 4)), ("fk_info", (3,)), ("fk_ws", (FK_WORKSPACE,)),
+    # decide
+    ("tool_pose", (4, 4)),
     # qp
     ("pose_cmd", (4, 4)), ("w_mat", (6, 6)), ("lengths_cmd", (6,)), ("tensions_cmd", (6,)),
     ("j_t", (6, 6)), ("ws_state", (150,)), ("attach_r", (6, 3)), ("plane_dist", (6,)),
@@ -115,6 +119,7 @@ _POSE_GUESS = F_OFFSETS["pose_guess"]
 _FK_INFO = F_OFFSETS["fk_info"]
 _FK_WS = F_OFFSETS["fk_ws"]
 _POSE_CMD = F_OFFSETS["pose_cmd"]
+_TOOL_POSE = F_OFFSETS["tool_pose"]
 _W_MAT = F_OFFSETS["w_mat"]
 _L_CMD = F_OFFSETS["lengths_cmd"]
 _T_CMD = F_OFFSETS["tensions_cmd"]
@@ -163,7 +168,8 @@ _CELLS = I_OFFSETS["cells"]
 _GI_IWS = I_OFFSETS["gi_iws"]
 _SP_COUNTS = I_OFFSETS["setpoint_counts"]
 
-SC_T_MIN, SC_T_MAX, SC_D_MIN, SC_PLANE_D, SC_FK_TOL, SC_FK_MAX_RES = range(len(SCALARS))
+(SC_T_MIN, SC_T_MAX, SC_D_MIN, SC_PLANE_D, SC_FK_TOL, SC_FK_MAX_RES, SC_V_PLAT,
+ SC_W_PLAT) = range(len(SCALARS))
 IS_BITS, IS_N_CELLS, IS_MAX_HALVINGS, IS_FK_MAX_IT = range(len(ISCALARS))
 
 
@@ -228,6 +234,14 @@ def estimate_stage(fb, ib):  # pragma: no cover - compiled
                 guess[i, j] = pose_est[i, j]
         return True
     return False
+
+
+@njit(cache=True)
+def twist_stage(fb, rate, frame):  # pragma: no cover - compiled
+    """:func:`~robocrane.control.commands.operator_twist` of the packed axes at the
+    commanded pose into ``xi_des``."""
+    operator_twist(fb[_AXES:_AXES + 6], rate, fb[_SC + SC_V_PLAT], fb[_SC + SC_W_PLAT], frame,
+                   _m(fb, _POSE_CMD, 4, 4), _m(fb, _TOOL_POSE, 4, 4), fb[_XI_DES:_XI_DES + 6])
 
 
 @njit(cache=True)
