@@ -13,11 +13,13 @@ generous deadlines.
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import signal
 import subprocess
 import sys
+import termios
 import time
 import tty
 from collections.abc import Callable, Iterator
@@ -479,6 +481,38 @@ def test_vector_through_pty(raw_pty: tuple[int, str], vector: dict[str, Any]) ->
         assert [e.as_dict() for e in seen] == expected
     finally:
         d.close()
+
+
+@pytest.mark.parametrize("vector", VECTORS, ids=[v["id"] for v in VECTORS])
+def test_vector_through_pty_byte_by_byte(raw_pty: tuple[int, str], vector: dict[str, Any]) -> None:
+    """Every vector one byte per read: each byte is written only once the driver has
+    read the previous one (the tty's input queue, FIONREAD, is empty), so the
+    driver's reads split the stream at every byte boundary."""
+    master, path = raw_pty
+    slave = os.open(path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    seen: list[Event] = []
+    d = SpaceballDriver(path, timings=FAST, event_sink=seen.append)
+    pending = bytearray(4)
+    try:
+        wait_for(d, lambda _: d.connected)
+        for b in bytes.fromhex("".join(vector["chunks_hex"])):
+            os.write(master, bytes((b,)))
+            deadline = time.monotonic() + 1.0
+            while True:
+                d.poll()
+                fcntl.ioctl(slave, termios.FIONREAD, pending)
+                if int.from_bytes(pending, sys.byteorder) == 0:
+                    break
+                assert time.monotonic() < deadline, "the driver stopped reading"
+        expected = vector["expected_events"]
+        deadline = time.monotonic() + 2.0
+        while len(seen) < len(expected) and time.monotonic() < deadline:
+            d.poll()
+            time.sleep(0.001)
+        assert [e.as_dict() for e in seen] == expected
+    finally:
+        d.close()
+        os.close(slave)
 
 
 @pytest.fixture
