@@ -29,8 +29,11 @@ if TYPE_CHECKING:
     from robocrane.sim.plant import SimulatedCrane
 
 
+_DTYPES: dict[type, np.dtype] = {np.float64: np.dtype(np.float64), np.int64: np.dtype(np.int64)}
+
+
 def _vector(x: object, name: str, dtype: type = np.float64) -> np.ndarray:
-    if type(x) is np.ndarray and x.dtype == dtype and x.shape == (N_DRIVES,):
+    if type(x) is np.ndarray and x.dtype is _DTYPES[dtype] and x.shape == (N_DRIVES,):
         return x  # (the common case, without np.asarray's conversion machinery)
     a: np.ndarray = np.asarray(x, dtype=dtype)
     if a.shape != (N_DRIVES,):
@@ -46,8 +49,9 @@ class SimWinchDrives:
         self._par, self._st, self._ist = plant.params, plant.state, plant.istate
         bits = plant.counter_bits
         self._bits = bits
-        self._mask = np.int64(-1) if bits >= 64 else np.int64((1 << bits) - 1)
-        self._half = np.int64(0) if bits >= 64 else np.int64(1 << (bits - 1))
+        # (plain ints: numba types them as int64 like np.int64, but unboxes them faster)
+        self._mask = -1 if bits >= 64 else (1 << bits) - 1
+        self._half = 0 if bits >= 64 else 1 << (bits - 1)
         self._noise = np.zeros(N_DRIVES)
         limits = [plant.default_limits_counts(i) for i in range(N_DRIVES)]
         self._vmax_default = np.array([v for v, _ in limits])
