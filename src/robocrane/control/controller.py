@@ -243,8 +243,7 @@ class Controller:
             gi.settings = pk.f("gi_settings", gi.settings)
         self._x = pk.f("x")
         self.weights = pk.f("weights", s.qp.tracking)
-        self.profiles = WinchProfiles(crane, self.dt)
-        self.profiles.position = pk.f("sp_position", self.profiles.position)
+        self.profiles = WinchProfiles(crane, self.dt, position=pk.f("sp_position"))
         payload_half = None if payload_size is None else np.asarray(payload_size, float) / 2.0
         if payload_half is not None and (payload_half.shape != (3,) or
                                          not np.all(payload_half > 0)):

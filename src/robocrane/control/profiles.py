@@ -12,6 +12,8 @@ velocity mode ignores the velocity limit: those are the QP's job.
 
 from __future__ import annotations
 
+import struct
+
 import numpy as np
 from numpy.typing import NDArray
 from ruckig import InputParameter, OutputParameter, Result, Ruckig, RuckigError, Synchronization
@@ -28,6 +30,9 @@ PROFILE_OK = 0
 PROFILE_FINISHED = 1
 PROFILE_ERROR = 2
 
+_SIX = struct.Struct("=6d")
+"""Six native float64 (the set-point arrays' bytes)."""
+
 _WORKING = Result.Working
 _FINISHED = Result.Finished
 
@@ -40,7 +45,9 @@ class WinchProfiles:
         dt: control period [s].
     """
 
-    def __init__(self, crane: Crane, dt: float) -> None:
+    def __init__(self, crane: Crane, dt: float, position: FloatArray | None = None) -> None:
+        """``position``: optional C-contiguous float64 ``(6,)`` storage for the set-points
+        (e.g. a view into the controller's packed state)."""
         lim = crane.limits
         assert lim is not None  # validated by the controller's constructor
         self.dt = float(dt)
@@ -51,9 +58,15 @@ class WinchProfiles:
         self._inp.max_acceleration = [lim.cable_accel_m_s2] * 6
         self._inp.max_jerk = [lim.cable_jerk_m_s3] * 6
         self._inp.synchronization = Synchronization.Phase
-        self.position = np.zeros(6)
+        self.position = np.zeros(6) if position is None else position
+        self.position[:] = 0.0
         self._velocity = np.zeros(6)
         self._acceleration = np.zeros(6)
+        # ruckig hands its outputs over as lists: packing them straight into the arrays'
+        # bytes is several times cheaper than numpy's conversion of a list
+        self._pos_bytes = memoryview(self.position.data).cast("B")
+        self._vel_bytes = memoryview(self._velocity.data).cast("B")
+        self._acc_bytes = memoryview(self._acceleration.data).cast("B")
         # velocity and acceleration are copied out of ruckig only when asked for (the
         # position output needs neither)
         self._fresh = False
@@ -74,8 +87,8 @@ class WinchProfiles:
         return self._acceleration
 
     def _copy_out(self) -> None:
-        self._velocity[:] = self._out.new_velocity
-        self._acceleration[:] = self._out.new_acceleration
+        _SIX.pack_into(self._vel_bytes, 0, *self._out.new_velocity)
+        _SIX.pack_into(self._acc_bytes, 0, *self._out.new_acceleration)
         self._fresh = False
 
     def reset(self, lengths: FloatArray) -> None:
@@ -124,7 +137,7 @@ class WinchProfiles:
             if res is not _WORKING and res is not _FINISHED:
                 return PROFILE_ERROR
         out = self._out
-        self.position[:] = out.new_position
+        _SIX.pack_into(self._pos_bytes, 0, *out.new_position)
         self._fresh = True
         self.calculation_us = out.calculation_duration
         out.pass_to_input(inp)
