@@ -65,6 +65,19 @@ def _step(t_s: float, axes: ArrayLike | None, buttons: Iterable[int], where: str
     return ScriptStep(t, a, b)
 
 
+def _reading(t_s: float, axes: FloatArray, buttons: frozenset[int],
+             stale: bool) -> OperatorInput:
+    """An :class:`OperatorInput` of axes that are already a validated, read-only
+    float64 ``(6,)`` array (a script step's): the same reading the constructor
+    makes, without its defensive copy."""
+    r = object.__new__(OperatorInput)
+    object.__setattr__(r, "t_s", t_s)
+    object.__setattr__(r, "axes", axes)
+    object.__setattr__(r, "buttons", buttons)
+    object.__setattr__(r, "stale", stale)
+    return r
+
+
 class ScriptedOperatorInput:
     """Plays a timeline of operator states on a clock.
 
@@ -165,7 +178,7 @@ class ScriptedOperatorInput:
             key = (k, t_packet, stale)
             if key != self._cache_key:  # a new packet (readings are immutable: reuse them)
                 self._cache_key = key
-                self._cache = OperatorInput(t_packet, step.axes, step.buttons, stale)
+                self._cache = _reading(t_packet, step.axes, step.buttons, stale)
             return self._cache
         # dropout: the last packet was sent when the dropout began
         live = self._last_live[k]
