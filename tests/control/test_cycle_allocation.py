@@ -1,0 +1,57 @@
+"""The control cycle stays lean: no growth of retained memory, little transient allocation.
+
+``Controller.step`` works on buffers allocated at construction; what it still
+allocates per cycle is a handful of small Python objects (floats, a tuple or
+two). A regression that allocates arrays in the hot path (a 6×6 matrix is
+already ~400 bytes) or keeps objects per cycle shows up here. Measured with
+``tracemalloc`` while the platform moves in rate mode on the simulated crane.
+"""
+
+from __future__ import annotations
+
+import tracemalloc
+
+import numpy as np
+
+from robocrane.control.controller import Controller
+from robocrane.control.simulate import simulate
+
+TRANSIENT_BUDGET_B = 1536
+"""Peak transient allocation allowed in one cycle [bytes] (measured: ~0.9 KiB; two
+extra 6×6 arrays in the cycle exceed it)."""
+
+
+def test_cycle_allocates_little_and_retains_nothing() -> None:
+    held: dict[str, Controller] = {}
+    script = [(0.0, "button", "servo"), (0.05, "input", [0.6, 0.2, 0.0, 0.0, 0.0, 0.3])]
+    simulate("nist-large", script, duration_s=0.3, payload_mass=200.0,
+             on_controller=lambda c: held.setdefault("ctl", c))
+    ctl = held["ctl"]
+    clock = ctl.devices.clock
+
+    def cycle() -> None:
+        ctl.step()
+        clock.sleep_until(clock.now() + ctl.dt)
+
+    for _ in range(300):  # warm: compiled kernels, caches
+        cycle()
+    moving_from = ctl.pose_est[:3, 3].copy()
+    tracemalloc.start()
+    try:
+        peaks = np.empty(1000)
+        base, _ = tracemalloc.get_traced_memory()
+        for i in range(peaks.size):
+            tracemalloc.reset_peak()
+            now, _ = tracemalloc.get_traced_memory()
+            ctl.step()
+            peaks[i] = tracemalloc.get_traced_memory()[1] - now
+            clock.sleep_until(clock.now() + ctl.dt)
+        retained = tracemalloc.get_traced_memory()[0] - base
+    finally:
+        tracemalloc.stop()
+    assert not ctl.status.fault and ctl.status.qp_ok
+    assert np.linalg.norm(ctl.pose_est[:3, 3] - moving_from) > 0.01  # it was moving
+    # the peak includes the simulated devices' reads and writes (physics runs in
+    # sleep_until, outside the measurement)
+    assert np.median(peaks) < TRANSIENT_BUDGET_B, np.median(peaks)
+    assert retained < 16 * 1024, retained  # 1000 cycles keep nothing
