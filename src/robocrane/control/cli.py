@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import sys
 import time
@@ -41,6 +42,20 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
+def freeze_heap() -> None:
+    """Collect once, then exempt everything allocated so far from the collector.
+
+    Start-up leaves a large heap (numba, MuJoCo, canopen, numpy objects); a
+    full collection traverses all of it and stalls every thread for 60-150 ms
+    on the project's machine, longer than a drive's heartbeat timeout. Frozen,
+    those objects are never traversed again: collections only see what the
+    loop itself allocates, which is little. Call it once the devices are open
+    and the controller has started, before the real-time loop.
+    """
+    gc.collect()
+    gc.freeze()
+
+
 def _open(args: argparse.Namespace) -> tuple[Any, Any, Any]:
     from robocrane.control.controller import Controller
     from robocrane.control.simulate import settings_from_profile
@@ -61,6 +76,7 @@ def _cmd_servo(args: argparse.Namespace) -> int:
     _crane, profile, ctl = _open(args)
     clock = ctl.devices.clock
     ctl.start()
+    freeze_heap()
     if args.servo_on:
         ctl.command("servo")
     dt = ctl.dt
@@ -103,6 +119,7 @@ def _cmd_friction(args: argparse.Namespace) -> int:
 
     _crane, profile, ctl = _open(args)
     ctl.start()
+    freeze_heap()
     t0 = time.perf_counter()
     res = run_friction_experiment(ctl)
     data = res.as_dict()
@@ -156,4 +173,4 @@ def register(sub: Any) -> None:
             sp.add_argument("--note", default="", help="note stored with the calibration")
 
 
-__all__ = ["RobocraneError", "register"]
+__all__ = ["RobocraneError", "freeze_heap", "register"]

@@ -1,0 +1,19 @@
+"""The device tests run real-time threads (drive emulators, SYNC, heartbeats, the
+Spaceball emulator) in the test process, as ``robocrane servo`` runs its loop:
+with the heap frozen (:func:`robocrane.control.cli.freeze_heap`), so a full
+collection of the start-up heap cannot stall every thread for longer than a
+heartbeat timeout (60-150 ms measured here without it)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import pytest
+
+from robocrane.control.cli import freeze_heap
+
+
+@pytest.fixture(autouse=True)
+def _frozen_heap() -> Iterator[None]:
+    freeze_heap()
+    yield
