@@ -150,10 +150,13 @@ def test_spaceball_drives_the_simulated_crane(ball: SpaceballEmulator) -> None:
 # the Spaceball emulator and the test: a heartbeat timeout of 0.5 s instead of
 # the profile's 0.1 s keeps a scheduling hiccup from reading as a lost drive.
 HEARTBEAT_IN_PROCESS_S = 0.5
+SYNC_IN_PROCESS_S = 0.01  # and a slower PDO exchange than the profile's 4 ms
 
 
 def _can_profile(ball: SpaceballEmulator, channel: str) -> Any:
-    return profile_with("nist-large-canopen", drives={"interface": "virtual", "channel": channel},
+    return profile_with("nist-large-canopen",
+                        drives={"interface": "virtual", "channel": channel,
+                                "sync_period_s": SYNC_IN_PROCESS_S},
                         operator={"port": ball.port},
                         timeouts={"heartbeat_s": HEARTBEAT_IN_PROCESS_S})
 
@@ -231,6 +234,7 @@ def test_robocrane_servo_command_runs_on_canopen(ball: SpaceballEmulator, tmp_pa
     text = text.replace('channel = "can0"', f'channel = "{channel}"')
     text = text.replace('port = "/dev/ttyS0"', f'port = "{ball.port}"')
     text = text.replace("heartbeat_s = 0.1 ", f"heartbeat_s = {HEARTBEAT_IN_PROCESS_S} ")
+    text = text.replace("sync_period_s = 0.004 ", f"sync_period_s = {SYNC_IN_PROCESS_S} ")
     hw = tmp_path / "lab.toml"
     hw.write_text(text)
     profile = load_hw_profile(hw)

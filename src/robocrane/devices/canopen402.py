@@ -133,6 +133,9 @@ OPMODE_TIMEOUT_S: Final = 0.5
 """Start-up: how long 0x6061 may take to confirm an op mode written by SDO."""
 SDO_TIMEOUT_S: Final = 0.3
 """Response timeout of one SDO transfer (python-canopen's default)."""
+SDO_ATTEMPTS: Final = 3
+"""Attempts per SDO transfer before a drive counts as absent: a frame lost on a
+busy bus, or a drive slow to answer while it boots, must not fail the start-up."""
 MODE_SWITCH_TIMEOUT_S: Final = 0.1
 """Cycle: 0x6061 (TPDO1) must follow a mode written by RPDO within this, else the
 drive is flagged :attr:`DriveFault.COMMAND`."""
@@ -153,6 +156,10 @@ HEARTBEAT_PRODUCER_FRACTION: Final = 0.25
 """The drives' heartbeat period is this fraction of the heartbeat timeout."""
 FRESH_TPDOS: Final = 2
 """TPDO1s to wait after a command before its feedback counts (one may be in flight)."""
+VELOCITY_WINDOW_COUNTS_S: Final = 60.0
+VELOCITY_WINDOW_FRACTION: Final = 0.01
+"""Profile velocity is at its target within max(60 counts/s, 1 %) of it (and with
+the drive's target-reached bit)."""
 STOPPED_COUNTS_S: Final = 20.0
 """A drive slower than this [counts/s] is taken as stopped (halt → hold)."""
 
@@ -646,6 +653,7 @@ class CanopenDrives:
         for ax in self._axes:
             node = canopen.RemoteNode(ax.node_id, cia402_object_dictionary(ax.node_id))
             node.sdo.RESPONSE_TIMEOUT = SDO_TIMEOUT_S
+            node.sdo.MAX_RETRIES = SDO_ATTEMPTS
             self.network.add_node(node)
             ax.node = node
             node.nmt.add_heartbeat_callback(functools.partial(self._on_heartbeat, ax))
@@ -1316,7 +1324,11 @@ class CanopenDrives:
                 elif ax.iface == DriveMode.POSITION:
                     done = abs(_wrapdiff(ax.last_raw, ax.counts() & self._mask, self._bits)) <= 1
                 elif ax.iface == DriveMode.VELOCITY:
-                    done = bool(sw & SW_TARGET_REACHED)
+                    # the statusword's bit may predate the new target (PDOs from
+                    # SYNCs the drive answered before it read the RPDO): also ask
+                    # for the measured speed at the target
+                    done = bool(sw & SW_TARGET_REACHED) and abs(ax.vel - ax.tvel) <= max(
+                        VELOCITY_WINDOW_COUNTS_S * ax.upc, VELOCITY_WINDOW_FRACTION * abs(ax.tvel))
                 elif ax.iface == DriveMode.VELOCITY_PROFILE:
                     done = ax.vp_v == ax.vp_cmd
                 elif ax.iface == DriveMode.HALT:
@@ -1401,6 +1413,7 @@ class CanopenAnalogInputs:
 
         node = canopen.RemoteNode(self.node_id, cia401_object_dictionary(self.node_id))
         node.sdo.RESPONSE_TIMEOUT = SDO_TIMEOUT_S
+        node.sdo.MAX_RETRIES = SDO_ATTEMPTS
         self.network.add_node(node)
         self.node = node
         node.nmt.state = "PRE-OPERATIONAL"

@@ -153,24 +153,28 @@ class _EmulatedNode:
         self.node.add_read_callback(self._on_read)
         self.silent = False
         self._sync_count = 0
+        self._tpdo_plan: list[tuple[int, int, list[tuple[int, int, int]]]] = []
 
     def _on_read(self, index: int, subindex: int, od: Any) -> int | None:
         return None
 
-    def send_tpdos(self) -> None:
-        """On SYNC: send every synchronous TPDO whose turn it is (operational only)."""
+    def tpdo_frames(self, out: list[tuple[int, bytes]]) -> None:
+        """On SYNC: append the synchronous TPDOs whose turn it is (operational only).
+
+        The frames are built from the mapping the master configured
+        (:meth:`reload_pdos` caches it as byte ranges), under the emulator's
+        lock so they are one consistent snapshot; the caller sends them after
+        releasing it (canopen's per-variable PDO machinery, and sending under
+        the lock, held up the physics and the other threads).
+        """
         if self.silent or self.node.nmt._state != NMT_OPERATIONAL:
             return
         self._sync_count += 1
-        for m in self.node.tpdo.values():
-            if not m.enabled or m.trans_type is None or not 1 <= m.trans_type <= 240:
+        get = self.node.get_data
+        for cob_id, every, entries in self._tpdo_plan:
+            if self._sync_count % every:
                 continue
-            if self._sync_count % m.trans_type:
-                continue
-            for v in m.map:
-                if v.length:
-                    v.set_data(self.node.get_data(v.index, v.subindex))
-            m.transmit()
+            out.append((cob_id, b"".join(get(index, sub)[:size] for index, sub, size in entries)))
 
     def reload_pdos(self) -> None:
         """Take the PDO configuration the master wrote (0x1400–0x1A03)."""
@@ -183,6 +187,15 @@ class _EmulatedNode:
                     pass
         self.node.rpdo.read()
         self.node.tpdo.read()
+        plan = []
+        for m in self.node.tpdo.values():
+            if not m.enabled or m.trans_type is None or not 1 <= m.trans_type <= 240:
+                continue
+            entries = [(v.index, v.subindex, v.length // 8) for v in m.map if v.length]
+            if any(v.length % 8 for v in m.map):
+                raise RobocraneError(f"node {self.node_id}: TPDO mappings must be whole bytes")
+            plan.append((int(m.cob_id), int(m.trans_type), entries))
+        self._tpdo_plan = plan
 
 
 class EmulatedAnalogModule(_EmulatedNode):
@@ -726,11 +739,15 @@ class DriveEmulator:
             a.reload_pdos()
 
     def _on_sync(self, can_id: int, data: bytes, timestamp: float) -> None:
+        frames: list[tuple[int, bytes]] = []
         with self.lock:
             for d in self.drives.values():
-                d.send_tpdos()
+                d.tpdo_frames(frames)
             if self.analog is not None:
-                self.analog.send_tpdos()
+                self.analog.tpdo_frames(frames)
+        send = self.network.send_message
+        for cob_id, payload in frames:
+            send(cob_id, payload)
 
     def _run(self) -> None:
         step = self.step_s
