@@ -463,6 +463,15 @@ def raw_pty() -> Iterator[tuple[int, str]]:
         os.close(slave)
 
 
+def assert_events(d: SpaceballDriver, seen: list[Event], expected: list[Any]) -> None:
+    """Poll until the expected number of events arrived (2 s at most), then compare."""
+    deadline = time.monotonic() + 2.0
+    while len(seen) < len(expected) and time.monotonic() < deadline:
+        d.poll()
+        time.sleep(0.001)
+    assert [e.as_dict() for e in seen] == expected
+
+
 @pytest.mark.parametrize("vector", VECTORS, ids=[v["id"] for v in VECTORS])
 def test_vector_through_pty(raw_pty: tuple[int, str], vector: dict[str, Any]) -> None:
     master, path = raw_pty
@@ -473,12 +482,7 @@ def test_vector_through_pty(raw_pty: tuple[int, str], vector: dict[str, Any]) ->
         for chunk in vector["chunks_hex"]:
             os.write(master, bytes.fromhex(chunk))
             hold(d, 0.02)
-        expected = vector["expected_events"]
-        deadline = time.monotonic() + 2.0
-        while len(seen) < len(expected) and time.monotonic() < deadline:
-            d.poll()
-            time.sleep(0.001)
-        assert [e.as_dict() for e in seen] == expected
+        assert_events(d, seen, vector["expected_events"])
     finally:
         d.close()
 
@@ -504,12 +508,7 @@ def test_vector_through_pty_byte_by_byte(raw_pty: tuple[int, str], vector: dict[
                 if int.from_bytes(pending, sys.byteorder) == 0:
                     break
                 assert time.monotonic() < deadline, "the driver stopped reading"
-        expected = vector["expected_events"]
-        deadline = time.monotonic() + 2.0
-        while len(seen) < len(expected) and time.monotonic() < deadline:
-            d.poll()
-            time.sleep(0.001)
-        assert [e.as_dict() for e in seen] == expected
+        assert_events(d, seen, vector["expected_events"])
     finally:
         d.close()
         os.close(slave)

@@ -1047,6 +1047,11 @@ class CanopenDrives:
     def _accepts(self, ax: _Axis) -> bool:
         return self._started and ax.want and not ax.flags & int(STOPPING_FAULTS)
 
+    def _accepts_velocity(self, ax: _Axis, v: float, a: float) -> bool:
+        """Whether ``ax`` takes a speed ``v`` at acceleration ``a``; flags a refused command."""
+        ax.command = not (self._accepts(ax) and math.isfinite(v) and math.isfinite(a) and a > 0)
+        return not ax.command
+
     def _set_mode(self, ax: _Axis, mode: OpMode, iface: DriveMode, now: float) -> bool:
         """Switch the image to ``mode``; returns whether the interface mode changed."""
         if ax.mode != mode:
@@ -1187,10 +1192,8 @@ class CanopenDrives:
             now = self._clock()
             for i, ax in enumerate(self._axes):
                 v, a = float(vel[i]), float(amax[i])
-                if not (self._accepts(ax) and math.isfinite(v) and math.isfinite(a) and a > 0):
-                    ax.command = True
+                if not self._accepts_velocity(ax, v, a):
                     continue
-                ax.command = False
                 self._set_mode(ax, OpMode.PROFILE_VELOCITY, DriveMode.VELOCITY, now)
                 ax.csp_position = False
                 ax.tvel = _i32(round(max(-2.0**31, min(2.0**31 - 1, v * ax.upc))))
@@ -1209,10 +1212,8 @@ class CanopenDrives:
             now = self._clock()
             for i, ax in enumerate(self._axes):
                 v, a = float(vel[i]), float(amax[i])
-                if not (self._accepts(ax) and math.isfinite(v) and math.isfinite(a) and a > 0):
-                    ax.command = True
+                if not self._accepts_velocity(ax, v, a):
                     continue
-                ax.command = False
                 if self._set_mode(ax, OpMode.CYCLIC_SYNC_POSITION, DriveMode.VELOCITY_PROFILE,
                                   now):
                     ax.vp_p = float(ax.counts())
