@@ -34,8 +34,9 @@ def test_default_profile_is_all_simulated() -> None:
     assert p.source == str(SIM) and p.name == "sim"
     assert (p.drives.backend, p.torque.backend, p.analog.backend, p.clock) == ("sim",) * 4
     assert p.operator.backend == "scripted" and p.uses_sim
-    assert p.period_s == 0.001 and p.physics_steps_per_period() == 3
-    assert p.sim.physics_dt_s == pytest.approx(1 / 3000, rel=1e-12)
+    assert p.period_s == 0.001 and p.physics_steps_per_period() == 1
+    assert p.sim.physics_dt_s == pytest.approx(0.001, rel=1e-12)
+    assert p.sim.board_dt_s == pytest.approx(1 / 3000, rel=1e-12)
     assert not p.sim.noise and p.sim.seed == 0
     assert p.analog.force_sensor_channel == 0
     assert p.analog.load_cell_channels == (1, 2, 3, 4, 5, 6)
@@ -108,6 +109,9 @@ BAD: list[tuple[dict[str, Any], tuple[str, ...], str, str]] = [
     ({"control.period_s": "1ms"}, (), "control.period_s", "must be a number"),
     ({"sim.physics_dt_s": 0.0004}, (), "sim.physics_dt_s", "whole number"),
     ({"sim.physics_dt_s": 0.01}, (), "sim.physics_dt_s", "at most"),
+    ({"sim.board_dt_s": 0.0004}, (), "sim.board_dt_s", "whole number"),
+    ({"sim.board_dt_s": 0.002}, (), "sim.board_dt_s", "physics step"),
+    ({"sim.board_dt_s": 0.0}, (), "sim.board_dt_s", "at least"),
     ({"sim.noise": "yes"}, (), "sim.noise", "true or false"),
     ({"sim.seed": -3}, (), "sim.seed", "at least 0"),
     ({"sim.platform_damping": [1.0]}, (), "sim.platform_damping", "two numbers"),
@@ -165,5 +169,25 @@ def test_minimal_profile_and_button_remap() -> None:
     }
     p = load_hw_profile_data(data, "min.toml")
     assert p.name == "min" and dict(p.buttons) == {1: "force", 12: "rate-zero"}
-    assert p.physics_steps_per_period() == 6 and p.analog.force_sensor_channel is None
+    assert p.physics_steps_per_period() == 2 and p.analog.force_sensor_channel is None
+    assert p.sim.board_dt_s == pytest.approx(1 / 3000)
     assert p.timeouts.heartbeat_s == 0.1 and p.drives.following_error_limit_m == 0.02
+
+
+def test_sim_steps_default_to_the_nearest_whole_fractions() -> None:
+    """Without ``[sim]`` steps: the physics step is 1 ms or the control period if
+    shorter, the board step the whole fraction of it nearest 1/3 ms; given steps
+    are snapped to whole fractions."""
+    def sim_of(period: float, **sim: float) -> tuple[float, float]:
+        data = {"clock": {"backend": "sim"}, "drives": {"backend": "sim"},
+                "torque": {"backend": "sim"}, "analog": {"backend": "sim"},
+                "operator": {"backend": "scripted"}, "control": {"period_s": period},
+                "sim": sim}
+        p = load_hw_profile_data(data, "steps.toml")
+        return p.sim.physics_dt_s, p.sim.board_dt_s
+
+    assert sim_of(0.0005) == pytest.approx((0.0005, 0.00025))
+    assert sim_of(0.045) == pytest.approx((0.001, 1 / 3000))
+    assert sim_of(0.001, physics_dt_s=0.0005) == pytest.approx((0.0005, 0.00025))
+    assert sim_of(0.001, board_dt_s=0.000333) == pytest.approx((0.001, 1 / 3000))
+    assert sim_of(0.001, physics_dt_s=1 / 3000) == pytest.approx((1 / 3000, 1 / 3000))

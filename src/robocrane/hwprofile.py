@@ -60,8 +60,11 @@ DEFAULT_BUTTONS: MappingProxyType[int, str] = MappingProxyType({
 """The seed's button map, used when a profile has no ``[buttons]`` table."""
 
 MAX_BUTTON = 32
-DEFAULT_PHYSICS_DT_S = 1.0 / 3000.0
-"""The servo-board emulation's cycle: about the seed's 340 µs, a divisor of 1 ms."""
+DEFAULT_PHYSICS_DT_S = 1.0 / 1000.0
+"""The simulated crane's rigid-body and contact step (MuJoCo) [s] (at most the
+control period)."""
+DEFAULT_BOARD_DT_S = 1.0 / 3000.0
+"""The servo-board emulation's cycle: about the seed's 340 µs, a divisor of 1 ms [s]."""
 
 HW_DIR = Path(__file__).resolve().parents[2] / "hw"
 DEFAULT_PROFILE = HW_DIR / "sim.toml"
@@ -188,8 +191,10 @@ class SimConfig:
     """``[sim]``: settings of the simulated crane.
 
     Attributes:
-        physics_dt_s: physics and servo-emulation step [s]; adjusted so that
-            the control period is a whole number of steps.
+        physics_dt_s: rigid-body and contact step (MuJoCo) [s]; adjusted so
+            that the control period is a whole number of steps.
+        board_dt_s: servo-board, winch and encoder step [s]; adjusted so that
+            the physics step is a whole number of board steps.
         seed: seed of the sensor-noise generator.
         noise: whether sensor noise is on.
         encoder_noise_counts: standard deviation of the encoder read noise [counts].
@@ -200,6 +205,7 @@ class SimConfig:
     """
 
     physics_dt_s: float = DEFAULT_PHYSICS_DT_S
+    board_dt_s: float = DEFAULT_BOARD_DT_S
     seed: int = 0
     noise: bool = False
     encoder_noise_counts: float = 1.0
@@ -412,16 +418,32 @@ def _operator(root: _Table) -> OperatorConfig:
     return cfg
 
 
+def _snap(t: _Table, key: str, dt: float, whole_s: float, what: str) -> float:
+    """``whole_s`` divided by the whole number of steps nearest ``dt`` (within 5 % of ``dt``)."""
+    steps = max(1, round(whole_s / dt))
+    snapped = whole_s / steps
+    if abs(snapped - dt) > 0.05 * dt:
+        raise t.fail(key, f"{what} {whole_s:.6g} s must be close to a whole number of steps "
+                     f"(nearest: {steps} steps of {snapped:.6g} s)")
+    return snapped
+
+
 def _sim(root: _Table, period_s: float) -> SimConfig:
     t = root.table("sim", required=False)
-    dt = t.number("physics_dt_s", DEFAULT_PHYSICS_DT_S, minimum=1e-5, maximum=0.002)
+    dt = t.number("physics_dt_s", min(DEFAULT_PHYSICS_DT_S, period_s), minimum=1e-5,
+                  maximum=0.002)
     if dt > period_s:
         raise t.fail("physics_dt_s", f"must not exceed the control period ({period_s:g} s)")
-    steps = max(1, round(period_s / dt))
-    snapped = period_s / steps
-    if abs(snapped - dt) > 0.05 * dt:
-        raise t.fail("physics_dt_s", f"the control period {period_s:g} s must be close to a "
-                     f"whole number of physics steps (nearest: {steps} steps of {snapped:.6g} s)")
+    snapped = _snap(t, "physics_dt_s", dt, period_s, "the control period")
+    given = "board_dt_s" in t.data
+    board = t.number("board_dt_s", min(DEFAULT_BOARD_DT_S, snapped), minimum=1e-5,
+                     maximum=0.002)
+    if board > snapped:
+        raise t.fail("board_dt_s", f"must not exceed the physics step ({snapped:.6g} s)")
+    if given:
+        board = _snap(t, "board_dt_s", board, snapped, "the physics step")
+    else:  # the whole fraction of the physics step nearest the default
+        board = snapped / max(1, round(snapped / board))
     damping = t.raw("platform_damping", [0.0, 0.0])
     if (not isinstance(damping, list) or len(damping) != 2
             or not all(isinstance(x, int | float) and not isinstance(x, bool) for x in damping)
@@ -430,6 +452,7 @@ def _sim(root: _Table, period_s: float) -> SimConfig:
                      f"two numbers not negative, got {damping!r}")
     cfg = SimConfig(
         physics_dt_s=snapped,
+        board_dt_s=board,
         seed=t.integer("seed", 0, minimum=0),
         noise=t.boolean("noise", False),
         encoder_noise_counts=t.number("encoder_noise_counts", 1.0, nonnegative=True),

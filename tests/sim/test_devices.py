@@ -124,7 +124,8 @@ def test_open_simulated_from_the_default_profile(large: Crane) -> None:
     dev.clock.sleep_until(0.1)
     r = dev.operator.read()
     assert r.buttons == frozenset({3}) and not r.stale and r.t_s == pytest.approx(0.1)
-    assert dev.plant.dt_s == pytest.approx(1 / 3000) and profile.physics_steps_per_period() == 3
+    assert dev.plant.dt_s == pytest.approx(1e-3) and profile.physics_steps_per_period() == 1
+    assert dev.plant.board_dt_s == pytest.approx(1 / 3000) and dev.plant.board_steps == 3
 
 
 def test_open_simulated_needs_sim_drives(large: Crane) -> None:

@@ -95,7 +95,7 @@ def test_kernel_cable_geometry_matches_mujoco_tendons(large: Crane) -> None:
         st, ist = sim.state.copy(), sim.istate.copy()
         st[k.S_LAM] = 0.9995 * large.cable_lengths(pose)  # every cable taut
         qfrc = np.zeros(m.nv)
-        k.substep(sim.dt_s, d.qpos, d.qvel, qfrc, sim.params, st, ist, sim.globals)
+        k.substep(sim.board_dt_s, d.qpos, d.qvel, qfrc, sim.params, st, ist, sim.globals)
         np.testing.assert_allclose(st[k.S_L], d.ten_length, rtol=1e-12)
         np.testing.assert_allclose(st[k.S_LDOT], d.ten_velocity, atol=1e-12)
         np.testing.assert_allclose(st[k.S_L], large.cable_lengths(pose), rtol=1e-12)

@@ -1,11 +1,15 @@
 """Benchmark of the simulated crane: real-time factor with the boards running.
 
 The plant is driven the way the controller drives it: one call per 1 ms
-control period (three physics/servo steps at 3 kHz). Each case reports the
+control period (one 1 ms MuJoCo step holding three 1/3 ms servo-board steps,
+the default rates). Each case reports the
 real-time factor (simulated time / wall time over the whole run) and the
 median, p99 and worst wall time of one control period.
 
-* ``sim.rtf.hanging``: nist-large holding its home pose (position mode);
+* ``sim.rtf.hanging``: nist-large holding its home pose (position mode); its
+  baseline is the single-rate plant (MuJoCo at the boards' 1/3 ms step, three
+  physics steps per period) run interleaved with it in chunks of 0.5 s, and
+  its ratio the speed-up over it (real-time factors: higher is faster);
 * ``sim.rtf.moving``: nist-large while all six winches run trapezoidal moves
   that carry the platform 0.2 m sideways and back;
 * ``sim.rtf.mobile``: nist-mobile holding its home pose;
@@ -29,6 +33,7 @@ import numpy as np
 
 from robocrane.model import load_crane
 from robocrane.poses import pose_from_xyzrpy
+from robocrane.sim.options import SimOptions
 from robocrane.sim.plant import SimulatedCrane
 
 PERIOD_S = 0.001
@@ -97,9 +102,25 @@ def run(quick: bool = False) -> list[dict[str, Any]]:
     build = time.perf_counter() - t0
     sim.step(30)  # compile / load the cached kernels
     rows = []
-    wall, per = _periods(sim, seconds)
-    rows.append(_row("sim.rtf.hanging", seconds, wall, per, model="nist-large",
-                     native=sim.native))
+    single = SimulatedCrane(large, options=SimOptions(physics_dt_s=sim.board_dt_s,
+                                                      board_dt_s=sim.board_dt_s))
+    single.step(30)
+    chunk = 0.5
+    walls, pers, base_walls = [], [], []
+    for _ in range(max(1, round(seconds / chunk))):
+        wall, per = _periods(sim, chunk)
+        walls.append(wall)
+        pers.append(per)
+        base_walls.append(_periods(single, chunk)[0])
+    done = chunk * len(walls)
+    row = _row("sim.rtf.hanging", done, sum(walls), np.concatenate(pers), model="nist-large",
+               native=sim.native, board_steps=sim.board_steps)
+    row["baseline"] = done / sum(base_walls)
+    row["ratio"] = row["value"] / row["baseline"]
+    row["note"] = (f"median_us_per_period {row['median_us_per_period']:.1f}, p99_us_per_period "
+                   f"{row['p99_us_per_period']:.1f}; baseline: single-rate plant, MuJoCo at "
+                   f"{sim.board_dt_s * 1e3:.3g} ms (x real time)")
+    rows.append(row)
     sim = SimulatedCrane(large)
     wall, per = _periods(sim, seconds, _moving(sim, seconds))
     rows.append(_row("sim.rtf.moving", seconds, wall, per, model="nist-large",

@@ -121,7 +121,7 @@ class SimWinchDrives:
         """
         a = (self._amax_default if a_max_counts_s2 is None
              else _vector(a_max_counts_s2, "a_max_counts_s2"))
-        boards.halt_all(self._par, self._st, self._ist, a, self._plant.dt_s)
+        boards.halt_all(self._par, self._st, self._ist, a, self._plant.board_dt_s)
 
     def status(self, out: DriveStatus | None = None) -> DriveStatus:
         """Snapshot of the six boards."""

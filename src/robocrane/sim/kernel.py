@@ -6,7 +6,19 @@ handles the six winches in compiled code; :func:`run_native` runs whole
 batches of physics steps without returning to Python by calling MuJoCo's C
 entry points by address (see :mod:`robocrane.sim.mjlib`).
 
-Per winch ``i`` and step ``dt`` (all SI; motor angle ``θ`` positive paying out):
+**Two rates.** The rigid body and contact (MuJoCo) advance by the physics step
+(default 1 ms); the servo boards, winches, drums and encoders by the board
+step ``dt`` (default 1/3 ms, the seed's ~340 µs boards), ``nsub`` of them per
+physics step. Within a physics step board step ``k`` sees cable ``i`` at
+``L + k·dt·L̇`` (the platform moving on at the speed it had at the start) and
+the platform gets the mean tension of the ``nsub`` board steps. The
+platform's fastest modes are far below the physics rate (at 1 ms, ω·Δt is
+0.14 for nist-large, 0.29 for nist-mobile; the semi-implicit Euler step is
+stable up to 2 and the plant refuses more than 0.5), while the drum–cable–servo
+loop keeps the board rate. MuJoCo's step is most of the plant's cost, so this
+keeps the boards' fidelity at a third of the cost.
+
+Per winch ``i`` and board step ``dt`` (all SI; motor angle ``θ`` positive paying out):
 
 * **cable geometry** from the free body's state (``qpos = (p, q)``,
   ``qvel = (v, ω_P)`` with ``v`` the platform origin's velocity in {B} and
@@ -28,7 +40,7 @@ Per winch ``i`` and step ``dt`` (all SI; motor angle ``θ`` positive paying out)
 * **encoder** on the cable roller at the exit point: it counts the stretched
   cable passing it, ``s += (1 + t/EA)·Δλ``, quantised
   ``count = offset + round(counts_per_m·s)`` (a stuck roller freezes it);
-* **servo board** (every step; modes as :class:`~robocrane.devices.interfaces.DriveMode`):
+* **servo board** (every board step; modes as :class:`~robocrane.devices.interfaces.DriveMode`):
   a trapezoidal profile generator for the reference ``x_r`` (position mode:
   toward the target within ``v_max``, ``a_max``; velocity-profile and halt
   modes: the reference speed ramps to the commanded one) and a PID on the
@@ -63,6 +75,8 @@ import numpy as np
 from llvmlite import ir
 from numba import carray, njit, types
 from numba.extending import intrinsic
+
+from robocrane._jit import kernel
 
 # -- parameter rows par[row, i] ---------------------------------------------------
 P_RN = 0  # r/N: cable metres per motor radian
@@ -125,8 +139,9 @@ N_I = 10
 
 # -- global vector glo --------------------------------------------------------------
 G_WRENCH = 0  # 6 entries: external force, moment about the platform origin, {B}
-G_DT = 6  # physics step [s]
-N_G = 7
+G_DT = 6  # servo-board step [s]
+G_NSUB = 7  # board steps per physics step (a whole number)
+N_G = 8
 
 # -- addresses and sizes for run_native (int64 vector) -----------------------------------
 M_STEP1 = 0  # address of mj_step1
@@ -151,7 +166,7 @@ FAULT_AMPLIFIER = 2
 FAULT_STOPPING = 1 | 2 | 4 | 16
 
 
-@njit(cache=True, error_model="numpy")
+@kernel(inline="always")
 def _profile(i, dt, mode, st, ist):  # pragma: no cover - compiled
     """Advance the reference generator of drive ``i`` by one step."""
     a = st[S_AMAX, i]
@@ -184,7 +199,7 @@ def _profile(i, dt, mode, st, ist):  # pragma: no cover - compiled
         ist[I_DONE, i] = 1 if v == vt else 0
 
 
-@njit(cache=True, error_model="numpy")
+@kernel(inline="always")
 def _servo(i, dt, par, st, ist):  # pragma: no cover - compiled
     """Motor torque of drive ``i`` this step (before saturation) [N·m, hauling in]."""
     mode = ist[I_MODE, i]
@@ -224,7 +239,7 @@ def _servo(i, dt, par, st, ist):  # pragma: no cover - compiled
     return u
 
 
-@njit(cache=True, error_model="numpy")
+@kernel(inline="always")
 def _rotation(qpos, rot):  # pragma: no cover - compiled
     """Rotation matrix of the free joint's quaternion ``qpos[3:7]`` (w x y z) into ``rot``."""
     qw, qx, qy, qz = qpos[3], qpos[4], qpos[5], qpos[6]
@@ -244,7 +259,20 @@ def _rotation(qpos, rot):  # pragma: no cover - compiled
     rot[2, 2] = 1.0 - 2.0 * (qx * qx + qy * qy)
 
 
-@njit(cache=True, error_model="numpy")
+@kernel(inline="always")
+def _tension(i, length, ldot, par, st, ist):  # pragma: no cover - compiled
+    """Tension of cable ``i`` at length ``length`` and rate ``ldot`` (the law of :func:`_cable`)."""
+    lam = st[S_LAM, i]
+    stretch = length - lam
+    t = 0.0
+    if stretch > 0.0 and ist[I_CUT, i] == 0:
+        t = par[P_EA, i] * stretch / lam + par[P_CD, i] * (ldot - par[P_RN, i] * st[S_OMEGA, i])
+        if t < 0.0:
+            t = 0.0
+    return t
+
+
+@kernel(inline="always")
 def _cable(i, qpos, qvel, rot, par, st, ist, geo):  # pragma: no cover - compiled
     """Geometry and tension of cable ``i``: fills ``geo = (L, L̇, u, r)`` and returns ``t``."""
     bx, by, bz = par[P_B_PT, i], par[P_B_PT + 1, i], par[P_B_PT + 2, i]
@@ -273,14 +301,7 @@ def _cable(i, qpos, qvel, rot, par, st, ist, geo):  # pragma: no cover - compile
     geo[5] = rx
     geo[6] = ry
     geo[7] = rz
-    lam = st[S_LAM, i]
-    stretch = length - lam
-    t = 0.0
-    if stretch > 0.0 and ist[I_CUT, i] == 0:
-        t = par[P_EA, i] * stretch / lam + par[P_CD, i] * (ldot - par[P_RN, i] * st[S_OMEGA, i])
-        if t < 0.0:
-            t = 0.0
-    return t
+    return _tension(i, length, ldot, par, st, ist)
 
 
 @njit(cache=True, error_model="numpy")
@@ -295,13 +316,71 @@ def tensions_now(qpos, qvel, par, st, ist, out):  # pragma: no cover - compiled
 
 @njit(cache=True, error_model="numpy")
 def substep(dt, qpos, qvel, qfrc, par, st, ist, glo):  # pragma: no cover - compiled
-    """One physics step of the six winches; fills ``qfrc`` (MuJoCo ``qfrc_applied``)."""
+    """One physics step of the six winches (``glo[G_NSUB]`` board steps of ``dt``);
+    fills ``qfrc`` (MuJoCo ``qfrc_applied``) with the mean cable force over them."""
     _substep(dt, qpos, qvel, qfrc, par, st, ist, glo, np.empty((3, 3)), np.empty(8))
 
 
-@njit(cache=True, error_model="numpy")
+@kernel(inline="always")
+def _board(i, dt, t, par, st, ist):  # pragma: no cover - compiled
+    """One servo-board step of winch ``i`` under cable tension ``t``: board, motor
+    torque, winch, drum, encoder."""
+    lam = st[S_LAM, i]
+    rn = par[P_RN, i]
+    omega = st[S_OMEGA, i]
+    if ist[I_AMPCOND, i] != 0:
+        ist[I_FAULT, i] |= FAULT_AMPLIFIER
+    braked = True
+    u = 0.0
+    if ist[I_ENABLED, i] != 0 and (ist[I_FAULT, i] & FAULT_STOPPING) == 0:
+        u = _servo(i, dt, par, st, ist)
+        braked = False
+        if (ist[I_FAULT, i] & FAULT_STOPPING) != 0:  # faulted in this step
+            u = 0.0
+            braked = True
+    if braked:
+        ist[I_ENABLED, i] = 0
+        ist[I_MODE, i] = MODE_OFF
+    lim = par[P_TLIM, i]
+    ist[I_SAT, i] = 0
+    if u > lim:
+        u = lim
+        ist[I_SAT, i] = 1
+    elif u < -lim:
+        u = -lim
+        ist[I_SAT, i] = 1
+    st[S_TAU, i] = u
+    # winch: semi-implicit Euler with stiction-exact Coulomb friction
+    jm = par[P_J, i]
+    tc = par[P_TC, i] + (par[P_BRAKE, i] if braked else 0.0)
+    p = jm * omega + dt * (rn * t - u)
+    if abs(p) <= dt * tc:
+        omega = 0.0
+    elif p > 0.0:
+        omega = (p - dt * tc) / (jm + dt * par[P_B, i])
+    else:
+        omega = (p + dt * tc) / (jm + dt * par[P_B, i])
+    st[S_OMEGA, i] = omega
+    st[S_THETA, i] += dt * omega
+    lam_new = par[P_LAM0, i] + rn * st[S_THETA, i]
+    st[S_ENC, i] += (1.0 + t / par[P_EA, i]) * (lam_new - lam)
+    st[S_LAM, i] = lam_new
+    if ist[I_STUCK, i] == 0:
+        quantised = math.floor(par[P_CPM, i] * st[S_ENC, i] + 0.5)
+        ist[I_COUNT, i] = ist[I_OFFSET, i] + np.int64(quantised)
+
+
+@kernel()
 def _substep(dt, qpos, qvel, qfrc, par, st, ist, glo, rot, geo):  # pragma: no cover - compiled
-    """:func:`substep` with scratch arrays ``rot (3, 3)`` and ``geo (8,)``."""
+    """:func:`substep` with scratch arrays ``rot (3, 3)`` and ``geo (8,)``.
+
+    Multi-rate: the platform's state is that of the start of the physics step;
+    within it, board step ``k`` sees each cable at ``L + k·dt·L̇`` (the platform
+    moving on at its current speed) and the platform gets the mean tension of
+    the ``nsub`` board steps along the cable's direction at the start.
+    """
+    nsub = int(glo[G_NSUB])
+    inv_n = 1.0 / nsub
     _rotation(qpos, rot)
     fx = glo[G_WRENCH]
     fy = glo[G_WRENCH + 1]
@@ -312,8 +391,17 @@ def _substep(dt, qpos, qvel, qfrc, par, st, ist, glo, rot, geo):  # pragma: no c
     for i in range(6):
         # cable geometry and tension from the state at the start of the step
         t = _cable(i, qpos, qvel, rot, par, st, ist, geo)
-        st[S_L, i] = geo[0]
-        st[S_LDOT, i] = geo[1]
+        length = geo[0]
+        ldot = geo[1]
+        st[S_L, i] = length
+        st[S_LDOT, i] = ldot
+        _board(i, dt, t, par, st, ist)
+        tsum = t
+        for j in range(1, nsub):
+            tj = _tension(i, length + j * dt * ldot, ldot, par, st, ist)
+            _board(i, dt, tj, par, st, ist)
+            tsum += tj
+        t = tsum * inv_n
         st[S_T, i] = t
         # its force t·u at the attachment point, moment about the platform origin
         cx, cy, cz = t * geo[2], t * geo[3], t * geo[4]
@@ -324,50 +412,6 @@ def _substep(dt, qpos, qvel, qfrc, par, st, ist, glo, rot, geo):  # pragma: no c
         mx += ry * cz - rz * cy
         my += rz * cx - rx * cz
         mz += rx * cy - ry * cx
-        lam = st[S_LAM, i]
-        rn = par[P_RN, i]
-        omega = st[S_OMEGA, i]
-        # servo board
-        if ist[I_AMPCOND, i] != 0:
-            ist[I_FAULT, i] |= FAULT_AMPLIFIER
-        braked = True
-        u = 0.0
-        if ist[I_ENABLED, i] != 0 and (ist[I_FAULT, i] & FAULT_STOPPING) == 0:
-            u = _servo(i, dt, par, st, ist)
-            braked = False
-            if (ist[I_FAULT, i] & FAULT_STOPPING) != 0:  # faulted in this step
-                u = 0.0
-                braked = True
-        if braked:
-            ist[I_ENABLED, i] = 0
-            ist[I_MODE, i] = MODE_OFF
-        lim = par[P_TLIM, i]
-        ist[I_SAT, i] = 0
-        if u > lim:
-            u = lim
-            ist[I_SAT, i] = 1
-        elif u < -lim:
-            u = -lim
-            ist[I_SAT, i] = 1
-        st[S_TAU, i] = u
-        # winch: semi-implicit Euler with stiction-exact Coulomb friction
-        jm = par[P_J, i]
-        tc = par[P_TC, i] + (par[P_BRAKE, i] if braked else 0.0)
-        p = jm * omega + dt * (rn * t - u)
-        if abs(p) <= dt * tc:
-            omega = 0.0
-        elif p > 0.0:
-            omega = (p - dt * tc) / (jm + dt * par[P_B, i])
-        else:
-            omega = (p + dt * tc) / (jm + dt * par[P_B, i])
-        st[S_OMEGA, i] = omega
-        st[S_THETA, i] += dt * omega
-        lam_new = par[P_LAM0, i] + rn * st[S_THETA, i]
-        st[S_ENC, i] += (1.0 + t / par[P_EA, i]) * (lam_new - lam)
-        st[S_LAM, i] = lam_new
-        if ist[I_STUCK, i] == 0:
-            quantised = math.floor(par[P_CPM, i] * st[S_ENC, i] + 0.5)
-            ist[I_COUNT, i] = ist[I_OFFSET, i] + np.int64(quantised)
     # generalised force on the free joint: (f, Rᵀ·m); nothing on the sensor plate
     for j in range(qfrc.shape[0]):
         qfrc[j] = 0.0
@@ -408,22 +452,27 @@ _f64_pointer: Any = intrinsic(_f64_pointer_typer)
 
 
 @njit(cache=True, error_model="numpy")
-def run_native(n, meta, par, st, ist, glo):  # pragma: no cover - compiled
+def run_native(n, meta, par, st, ist, glo, rot, geo):  # pragma: no cover - compiled
     """``n`` physics steps entirely in compiled code.
 
     ``meta`` (int64, rows ``M_*``) holds the addresses of ``mj_step1``,
     ``mj_step2``, the model, the data and the data arrays used, and their
-    sizes: few arguments, so the call costs about a microsecond.
+    sizes: few arguments, so the call costs about a microsecond. ``rot (3, 3)``
+    and ``geo (8,)`` are scratch.
     """
     qpos = carray(_f64_pointer(meta[M_QPOS]), (meta[M_NQ],))
     qvel = carray(_f64_pointer(meta[M_QVEL]), (meta[M_NV],))
     qfrc = carray(_f64_pointer(meta[M_QFRC]), (meta[M_NV],))
+    _run(n, meta[M_STEP1], meta[M_STEP2], meta[M_MODEL], meta[M_DATA], qpos, qvel, qfrc, par,
+         st, ist, glo, rot, geo)
+
+
+@kernel()
+def _run(n, step1, step2, model, data, qpos, qvel, qfrc, par, st, ist, glo, rot,
+         geo):  # pragma: no cover - compiled
+    """The loop of :func:`run_native` (no reference counting: see :mod:`robocrane._jit`)."""
     dt = glo[G_DT]
-    model = meta[M_MODEL]
-    data = meta[M_DATA]
-    rot = np.empty((3, 3))
-    geo = np.empty(8)
     for _ in range(n):
-        _call_void2(meta[M_STEP1], model, data)
+        _call_void2(step1, model, data)
         _substep(dt, qpos, qvel, qfrc, par, st, ist, glo, rot, geo)
-        _call_void2(meta[M_STEP2], model, data)
+        _call_void2(step2, model, data)

@@ -20,8 +20,9 @@ force-sensor plate, obstacles.
 
 Gravity is the model's (+Z down) and the integrator is Euler with explicit
 damping (``eulerdamp`` off: the plate's and platform's damping are far inside
-the explicit stability limit at the ~3 kHz physics step, and the implicit
-variant costs a factorisation every step). Note that MuJoCo ≥ 3.3 stores
+the explicit stability limit at the 1 ms physics step — ``c·Δt/m`` ≤ 0.26 for
+the shipped models' plates — and the implicit variant costs a factorisation
+every step). Note that MuJoCo ≥ 3.3 stores
 ``data.ten_J`` compressed by row (``model.ten_J_rowadr``, ``ten_J_rownnz``,
 ``ten_J_colind``), not as a dense ``(ntendon, nv)`` block.
 """

@@ -4,7 +4,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from robocrane.hwprofile import DEFAULT_ANALOG, DEFAULT_PHYSICS_DT_S, AnalogConfig, HardwareProfile
+from robocrane.hwprofile import (
+    DEFAULT_ANALOG,
+    DEFAULT_BOARD_DT_S,
+    DEFAULT_PHYSICS_DT_S,
+    AnalogConfig,
+    HardwareProfile,
+)
 
 
 @dataclass(frozen=True)
@@ -31,8 +37,10 @@ class SimOptions:
     """How the plant is simulated.
 
     Attributes:
-        physics_dt_s: physics and servo-board step [s] (default 1/3000 s, about
-            the seed's 340 µs board cycle).
+        physics_dt_s: rigid-body and contact step (MuJoCo) [s] (default 1 ms).
+        board_dt_s: servo-board, winch and encoder step [s] (default 1/3000 s,
+            about the seed's 340 µs board cycle); the physics step must be a
+            whole number of board steps.
         seed: seed of the noise generator (``numpy.random.default_rng``).
         noise: sensor noise (off by default).
         servo_bandwidth_hz: position-loop bandwidth of the emulated boards.
@@ -52,6 +60,7 @@ class SimOptions:
     """
 
     physics_dt_s: float = DEFAULT_PHYSICS_DT_S
+    board_dt_s: float = DEFAULT_BOARD_DT_S
     seed: int = 0
     noise: SensorNoise = field(default_factory=SensorNoise)
     servo_bandwidth_hz: float = 8.0
@@ -72,6 +81,7 @@ class SimOptions:
         noise = SensorNoise(s.encoder_noise_counts, s.analog_noise_v) if s.noise else SensorNoise()
         return cls(
             physics_dt_s=s.physics_dt_s,
+            board_dt_s=s.board_dt_s,
             seed=s.seed,
             noise=noise,
             servo_bandwidth_hz=s.servo_bandwidth_hz,

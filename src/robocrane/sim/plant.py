@@ -46,6 +46,34 @@ from robocrane.sim.mjlib import addresses, native_steppers
 from robocrane.sim.options import SensorNoise, SimOptions
 from robocrane.sim.servo import BRAKE_FACTOR, tune_servo
 
+MAX_MODE_STEP = 0.5
+"""Largest ``ω·Δt`` of the fastest mode the physics step accepts (semi-implicit
+Euler is stable below 2 and within 1 % of the frequency below about 0.5)."""
+
+
+def fastest_mode(crane: Crane, pose: FloatArray, payload_mass: float, payload_com: FloatArray,
+                 inertial: Inertial, plate_stiffness: float, plate_mass: float) -> float:
+    """The fastest natural angular frequency of the plant at ``pose`` [rad/s]: the
+    platform on its six elastic cables (stiffness :meth:`Crane.stiffness`, mass
+    matrix of ``inertial`` about the platform origin in {B}) or the sensor plate
+    on its spring."""
+    rot = pose[:3, :3]
+    m = inertial.mass_kg
+    c = rot @ inertial.com_m
+    cx = np.array([[0.0, -c[2], c[1]], [c[2], 0.0, -c[0]], [-c[1], c[0], 0.0]])
+    mass = np.zeros((6, 6))
+    mass[:3, :3] = m * np.eye(3)
+    mass[:3, 3:] = -m * cx
+    mass[3:, :3] = m * cx
+    mass[3:, 3:] = rot @ inertial.about(np.zeros(3)) @ rot.T
+    stiff = crane.stiffness(pose, payload_mass, payload_com)
+    stiff = 0.5 * (stiff + stiff.T)
+    # generalised eigenvalues of (K, M) through the Cholesky factor of M
+    low = np.linalg.cholesky(mass)
+    inv = np.linalg.inv(low)
+    w2 = float(np.abs(np.linalg.eigvalsh(inv @ stiff @ inv.T)).max())
+    return max(math.sqrt(w2), math.sqrt(plate_stiffness / plate_mass))
+
 
 class SimulatedCrane:
     """A crane model simulated with MuJoCo, behind the device interfaces.
@@ -95,6 +123,15 @@ class SimulatedCrane:
         self.dt_s = float(opts.physics_dt_s)
         if not 0.0 < self.dt_s <= 0.002:
             raise RobocraneError(f"physics_dt_s must be in (0, 0.002] s, got {self.dt_s}")
+        board = float(opts.board_dt_s)
+        nsub = round(self.dt_s / board) if 0.0 < board <= self.dt_s else 0
+        if nsub < 1 or abs(self.dt_s / nsub - board) > 0.05 * board:
+            raise RobocraneError(f"board_dt_s must divide physics_dt_s ({self.dt_s:.6g} s) "
+                                 f"into whole steps, got {board}")
+        self.board_steps = nsub
+        """Servo-board steps per physics step."""
+        self.board_dt_s = self.dt_s / nsub
+        """Servo-board, winch and encoder step [s]."""
         self._steps = 0
 
         # -- mass properties and the initial equilibrium -------------------------
@@ -116,6 +153,16 @@ class SimulatedCrane:
         ea = crane.cables.ea_n
         lengths = crane.cable_lengths(start)
         lam = lengths * ea / (ea + t0)
+        self.fastest_mode_rad_s = fastest_mode(crane, start, self.payload_mass_kg,
+                                               self.payload_com_m, self.total_inertial,
+                                               self.plate.stiffness_n_m, self.plate.mass_kg)
+        """Angular frequency of the fastest platform-on-cables or plate mode at the
+        start [rad/s]."""
+        if self.fastest_mode_rad_s * self.dt_s > MAX_MODE_STEP:
+            raise RobocraneError(
+                f"physics_dt_s {self.dt_s:.6g} s is too long for model {crane.name!r}: its "
+                f"fastest mode ({self.fastest_mode_rad_s:.0f} rad/s) needs a step of at most "
+                f"{MAX_MODE_STEP / self.fastest_mode_rad_s:.3g} s")
 
         # -- MuJoCo ---------------------------------------------------------------
         self.mjcf = build_mjcf(crane, body, self.plate, start, timestep_s=self.dt_s,
@@ -129,6 +176,8 @@ class SimulatedCrane:
         self._qpos = d.qpos  # views into MuJoCo's buffers, fixed for the data's lifetime
         self._qvel = d.qvel
         self._rot9 = np.empty(9)
+        self._rot33 = np.empty((3, 3))  # scratch of the compiled step
+        self._geo = np.empty(8)
         lin, ang = opts.platform_damping
         m.dof_damping[0:3] = lin
         m.dof_damping[3:6] = ang
@@ -174,7 +223,8 @@ class SimulatedCrane:
         if opts.drives_enabled:
             self.drives.enable()
 
-        self.globals[k.G_DT] = self.dt_s
+        self.globals[k.G_DT] = self.board_dt_s
+        self.globals[k.G_NSUB] = self.board_steps
         steppers = native_steppers()
         if opts.native is True and steppers is None:
             raise RobocraneError("native stepping is not available with this MuJoCo build")
@@ -206,7 +256,7 @@ class SimulatedCrane:
         p[k.P_KP] = g.kp_nm_per_m
         p[k.P_KI] = g.ki_nm_per_m_s
         p[k.P_KD] = g.kd_nm_s_per_m
-        p[k.P_DALPHA] = self.dt_s / (g.derivative_filter_s + self.dt_s)
+        p[k.P_DALPHA] = self.board_dt_s / (g.derivative_filter_s + self.board_dt_s)
         p[k.P_KVP] = g.kv_nm_s_per_rad
         p[k.P_KVI] = g.kvi_nm_per_rad
         p[k.P_BRAKE] = BRAKE_FACTOR * w.torque_limit_nm
@@ -272,18 +322,19 @@ class SimulatedCrane:
         return self._meta is not None
 
     def step(self, n: int = 1) -> None:
-        """Advance ``n`` physics steps (cables, winches, boards, MuJoCo)."""
+        """Advance ``n`` physics steps (MuJoCo; each :attr:`board_steps` steps of the
+        cables, winches and boards)."""
         if n <= 0:
             return
         if self._meta is not None:
             k.run_native(np.int64(n), self._meta, self.params, self.state, self.istate,
-                         self.globals)
+                         self.globals, self._rot33, self._geo)
         else:
             m, d = self.model, self.data
             qpos, qvel, qfrc = d.qpos, d.qvel, d.qfrc_applied
             for _ in range(n):
                 mujoco.mj_step1(m, d)
-                k.substep(self.dt_s, qpos, qvel, qfrc, self.params, self.state, self.istate,
+                k.substep(self.board_dt_s, qpos, qvel, qfrc, self.params, self.state, self.istate,
                           self.globals)
                 mujoco.mj_step2(m, d)
         self._steps += n

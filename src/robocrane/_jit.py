@@ -1,0 +1,29 @@
+"""The compilation settings of robocrane's allocation-free kernels.
+
+:func:`kernel` is ``numba.njit`` with the settings every hot-path kernel
+shares: cached, NumPy's error model (no ``ZeroDivisionError`` checks) and
+**without numba's reference-counting runtime** (NRT). With the runtime, every
+array a kernel hands to an inlined helper gets an atomic increment/decrement
+pair around its use that numba's pruning does not always remove; in the
+simulated crane's board step those pairs cost ten times the arithmetic
+(measured 100 ns against 12 ns per winch). Without it the kernels cannot
+allocate at all — ``np.empty`` in one is a compile error — which is what the
+control cycle and the plant's inner loop promise anyway. Kernels that
+allocate (set-up, Python-facing wrappers) use plain ``njit``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, TypeVar, cast
+
+from numba import njit
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def kernel(**options: Any) -> Callable[[F], F]:
+    """``njit(cache=True, error_model="numpy", _nrt=False, **options)``."""
+    settings: dict[str, Any] = {"cache": True, "error_model": "numpy", "_nrt": False}
+    settings.update(options)
+    return cast(Callable[[F], F], njit(**settings))
