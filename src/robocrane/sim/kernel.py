@@ -153,7 +153,13 @@ M_QVEL = 5  # data.qvel (nv,)
 M_QFRC = 6  # data.qfrc_applied (nv,)
 M_NQ = 7
 M_NV = 8
-N_M = 9
+M_PAR = 9  # the plant's par (N_P, 6) float64
+M_ST = 10  # st (N_S, 6) float64
+M_IST = 11  # ist (N_I, 6) int64
+M_GLO = 12  # glo (N_G,) float64
+M_ROT = 13  # scratch (3, 3) float64
+M_GEO = 14  # scratch (8,) float64
+N_M = 15
 
 MODE_OFF = 0
 MODE_POSITION = 1
@@ -451,18 +457,38 @@ def _f64_pointer_typer(typingctx, addr):  # pragma: no cover - compile time
 _f64_pointer: Any = intrinsic(_f64_pointer_typer)
 
 
+def _i64_pointer_typer(typingctx, addr):  # pragma: no cover - compile time
+    """An int64 address as an ``int64_t*``."""
+    sig = types.CPointer(types.int64)(types.int64)
+
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], context.get_value_type(signature.return_type))
+
+    return sig, codegen
+
+
+_i64_pointer: Any = intrinsic(_i64_pointer_typer)
+
+
 @njit(cache=True, error_model="numpy")
-def run_native(n, meta, par, st, ist, glo, rot, geo):  # pragma: no cover - compiled
+def run_native(n, meta):  # pragma: no cover - compiled
     """``n`` physics steps entirely in compiled code.
 
     ``meta`` (int64, rows ``M_*``) holds the addresses of ``mj_step1``,
-    ``mj_step2``, the model, the data and the data arrays used, and their
-    sizes: few arguments, so the call costs about a microsecond. ``rot (3, 3)``
-    and ``geo (8,)`` are scratch.
+    ``mj_step2``, the model, the data, MuJoCo's arrays and the plant's kernel
+    arrays (which must live as long as ``meta``): two arguments, so the call
+    from Python costs well under a microsecond.
     """
-    qpos = carray(_f64_pointer(meta[M_QPOS]), (meta[M_NQ],))
-    qvel = carray(_f64_pointer(meta[M_QVEL]), (meta[M_NV],))
-    qfrc = carray(_f64_pointer(meta[M_QFRC]), (meta[M_NV],))
+    f64, nv = _f64_pointer, meta[M_NV]
+    qpos = carray(f64(meta[M_QPOS]), (meta[M_NQ],))
+    qvel = carray(f64(meta[M_QVEL]), (nv,))
+    qfrc = carray(f64(meta[M_QFRC]), (nv,))
+    par = carray(f64(meta[M_PAR]), (N_P, 6))
+    st = carray(f64(meta[M_ST]), (N_S, 6))
+    ist = carray(_i64_pointer(meta[M_IST]), (N_I, 6))
+    glo = carray(f64(meta[M_GLO]), (N_G,))
+    rot = carray(f64(meta[M_ROT]), (3, 3))
+    geo = carray(f64(meta[M_GEO]), (8,))
     _run(n, meta[M_STEP1], meta[M_STEP2], meta[M_MODEL], meta[M_DATA], qpos, qvel, qfrc, par,
          st, ist, glo, rot, geo)
 

@@ -194,7 +194,7 @@ class SimulatedCrane:
         # -- kernel state ----------------------------------------------------------
         enc = crane.encoders
         self.gains = tune_servo(crane, self.total_inertial.mass_kg, opts.servo_bandwidth_hz)
-        self.params = self._parameters(lam)
+        self._params = self._parameters(lam)
         rn = self.params[k.P_RN]
         s = np.zeros((k.N_S, N_DRIVES))
         s[k.S_LAM] = lam
@@ -202,7 +202,7 @@ class SimulatedCrane:
         s[k.S_T] = t0
         s[k.S_L] = lengths
         s[k.S_TAU] = s[k.S_INT] = rn * t0
-        self.state = s
+        self._state = s
         ist = np.zeros((k.N_I, N_DRIVES), dtype=np.int64)
         counts_now = np.floor(enc.counts_per_m * s[k.S_ENC] + 0.5).astype(np.int64)
         if opts.initial_counts is not None:
@@ -211,8 +211,8 @@ class SimulatedCrane:
                 raise RobocraneError(f"initial_counts must be 6 integers, got {init.shape}")
             ist[k.I_OFFSET] = init - counts_now
         ist[k.I_COUNT] = ist[k.I_OFFSET] + counts_now
-        self.istate = ist
-        self.globals = np.zeros(k.N_G)
+        self._istate = ist
+        self._globals = np.zeros(k.N_G)
         self._faults: set[Fault] = set()
 
         # -- devices ---------------------------------------------------------------
@@ -278,6 +278,18 @@ class SimulatedCrane:
                 raise RobocraneError("unexpected MuJoCo array layout")
             meta[row] = arr.ctypes.data
         meta[k.M_NQ], meta[k.M_NV] = m.nq, m.nv
+        # the kernel arrays by address: they live as long as the plant and are never
+        # rebound (read-only properties)
+        for row, arr, shape, dtype in (
+                (k.M_PAR, self._params, (k.N_P, N_DRIVES), np.float64),
+                (k.M_ST, self._state, (k.N_S, N_DRIVES), np.float64),
+                (k.M_IST, self._istate, (k.N_I, N_DRIVES), np.int64),
+                (k.M_GLO, self._globals, (k.N_G,), np.float64),
+                (k.M_ROT, self._rot33, (3, 3), np.float64),
+                (k.M_GEO, self._geo, (8,), np.float64)):
+            if arr.shape != shape or arr.dtype != dtype or not arr.flags.c_contiguous:
+                raise RobocraneError("unexpected kernel array layout")
+            meta[row] = arr.ctypes.data
         return meta
 
     def _payload(
@@ -299,6 +311,28 @@ class SimulatedCrane:
         else:
             i = np.zeros((3, 3))
         return m, c, i
+
+    # -- the kernel's arrays (fixed for the plant's lifetime: the compiled step holds
+    # their addresses) ---------------------------------------------------------------
+    @property
+    def params(self) -> np.ndarray:
+        """Kernel parameters, rows ``kernel.P_*`` by drive (float64 ``(N_P, 6)``)."""
+        return self._params
+
+    @property
+    def state(self) -> np.ndarray:
+        """Kernel float state, rows ``kernel.S_*`` by drive (``(N_S, 6)``)."""
+        return self._state
+
+    @property
+    def istate(self) -> np.ndarray:
+        """Kernel integer state, rows ``kernel.I_*`` by drive (int64 ``(N_I, 6)``)."""
+        return self._istate
+
+    @property
+    def globals(self) -> np.ndarray:
+        """Kernel globals ``kernel.G_*`` (external wrench, board step, board steps)."""
+        return self._globals
 
     @property
     def plate_qpos_index(self) -> int:
@@ -327,8 +361,7 @@ class SimulatedCrane:
         if n <= 0:
             return
         if self._meta is not None:
-            k.run_native(np.int64(n), self._meta, self.params, self.state, self.istate,
-                         self.globals, self._rot33, self._geo)
+            k.run_native(n, self._meta)
         else:
             m, d = self.model, self.data
             qpos, qvel, qfrc = d.qpos, d.qvel, d.qfrc_applied
