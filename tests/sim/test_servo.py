@@ -213,6 +213,43 @@ def test_bad_commands_are_refused_not_raised(large: Crane) -> None:
         sim.drives.command_velocity(np.zeros(5), np.ones(5))
 
 
+def test_reused_command_arrays_are_read_afresh_and_new_ones_checked(large: Crane) -> None:
+    """The drives skip re-checking an array they accepted before (the controller's
+    preallocated set-points): its new contents still count, and a different,
+    malformed array is still refused with a clear error."""
+    sim = SimulatedCrane(large)
+    cpm = np.abs(counts_per_m(sim))
+    target = read(sim)
+    v, a = 0.05 * cpm, 0.2 * cpm
+    sim.drives.command_position(target, v, a)
+    target[1] += 2000  # the same array object, new contents
+    sim.drives.command_position(target, v, a)
+    sim.advance_to(3.0)
+    assert abs(read(sim)[1] - target[1]) <= 2
+    with pytest.raises(Exception, match="shape"):
+        sim.drives.command_position(target[:5], v, a)
+    with pytest.raises(Exception, match="shape"):
+        sim.drives.command_position(target, v, np.ones(7))
+    sim.drives.command_position([int(c) for c in target], v.tolist(), a)  # lists convert
+
+
+def test_status_follows_a_new_status_object_or_rebound_arrays(large: Crane) -> None:
+    """The drives fill a DriveStatus through its arrays' addresses, re-taken when the
+    object or one of its arrays changes; arrays of the wrong dtype are an error."""
+    sim = SimulatedCrane(large)
+    first = sim.drives.status(DriveStatus())
+    assert first.enabled.all()
+    sim.drives.disable()
+    second = sim.drives.status(DriveStatus())
+    assert not second.enabled.any() and first.enabled.all()  # the old one kept its snapshot
+    second.brake_applied = np.zeros(6, dtype=np.bool_)
+    sim.drives.status(second)
+    assert second.brake_applied.all()
+    second.mode = np.zeros(6)  # float64, not int8
+    with pytest.raises(Exception, match="DriveStatus arrays"):
+        sim.drives.status(second)
+
+
 def test_sim_devices_satisfy_the_protocols(large: Crane) -> None:
     from robocrane.devices.interfaces import AnalogInputs, Clock, TorqueOutput
 

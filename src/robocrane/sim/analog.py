@@ -75,8 +75,8 @@ class SimAnalogInputs:
         par[boards.AP_RANGE] = config.range_v
         par[boards.AP_PLATE_Q] = plant.plate_qpos_index
         par[boards.AP_TENSION_ROW] = k.S_T
-        self._state = plant.state
-        self._qpos = plant.qpos_view
+        self._meta = plant.kernel_meta
+        self._sigma = plant.options.noise.analog_v
 
     @property
     def n_channels(self) -> int:
@@ -101,10 +101,9 @@ class SimAnalogInputs:
 
     def read(self, out: FloatArray) -> FloatArray:
         """Fill ``out`` (16,) with the channel voltages [V]; return it."""
-        plant = self._plant
-        sigma = plant.options.noise.analog_v
+        sigma = self._sigma
         if sigma > 0.0:
-            plant.rng.standard_normal(out=self._noise)
+            self._plant.rng.standard_normal(out=self._noise)
             self._noise *= sigma
-        boards.analog_read(out, self._buf, self._cells, self._state, self._qpos)
+        boards.analog_read(out, self._buf, self._cells, self._meta)
         return out

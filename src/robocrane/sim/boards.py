@@ -4,10 +4,12 @@ These are what :class:`~robocrane.sim.drives.SimWinchDrives` and
 :class:`~robocrane.sim.analog.SimAnalogInputs` call once or a few times per
 control cycle; compiled, each costs a microsecond or two instead of tens in
 Python. They only change the board state the physics loop
-(:mod:`robocrane.sim.kernel`) runs on.
+(:mod:`robocrane.sim.kernel`) runs on, which they find through the plant's
+address vector ``meta`` (:attr:`SimulatedCrane.kernel_meta`): numba's
+dispatcher checks each array argument on every call, so the fewer the cheaper.
 
 Counter values on the interface are modulo ``2**bits``: ``mask = 2**bits − 1``
-and ``half = 2**(bits−1)``; for 64-bit counters ``mask = −1`` and int64
+and ``half = 2**(bits−1)`` (both in ``meta``); for 64-bit counters ``mask = −1`` and int64
 arithmetic wraps by itself. A raw target is reached the short way: the move is
 the signed difference ``target − raw(count)`` in ``[−half, half)``.
 
@@ -21,7 +23,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import carray, njit
 
 from robocrane.sim.kernel import (
     FAULT_STOPPING,
@@ -31,6 +33,10 @@ from robocrane.sim.kernel import (
     I_FAULT,
     I_MODE,
     I_SAT,
+    M_HALF,
+    M_MASK,
+    M_NQ,
+    M_QPOS,
     MODE_HALT,
     MODE_OFF,
     MODE_POSITION,
@@ -54,6 +60,11 @@ from robocrane.sim.kernel import (
     S_VT,
     S_XR,
     S_XT,
+    _f64_pointer,
+    _i8_pointer,
+    _i32_pointer,
+    _u8_pointer,
+    plant_arrays,
 )
 
 FAULT_COMMAND = 8
@@ -102,9 +113,10 @@ def _refuse(ist, i):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def enable(par, st, ist, vmax, amax):  # pragma: no cover - compiled
+def enable(meta, vmax, amax):  # pragma: no cover - compiled
     """Enable drives without a stopping fault, holding their counts; the
     integrator holds the current tension ((r/N)·t, "torque proving")."""
+    par, st, ist = plant_arrays(meta)
     for i in range(6):
         if ist[I_ENABLED, i] != 0 or (ist[I_FAULT, i] & FAULT_STOPPING) != 0:
             continue
@@ -123,8 +135,10 @@ def enable(par, st, ist, vmax, amax):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def command_position(par, st, ist, target, vmax, amax, mask, half):  # pragma: no cover
+def command_position(meta, target, vmax, amax):  # pragma: no cover - compiled
     """Trapezoidal moves to raw targets; refused drives get the COMMAND flag."""
+    par, st, ist = plant_arrays(meta)
+    mask, half = meta[M_MASK], meta[M_HALF]
     for i in range(6):
         v, a = vmax[i], amax[i]
         if not (_ok(ist, i) and math.isfinite(v) and v > 0.0 and math.isfinite(a) and a > 0.0):
@@ -142,8 +156,9 @@ def command_position(par, st, ist, target, vmax, amax, mask, half):  # pragma: n
 
 
 @njit(cache=True)
-def command_velocity(par, st, ist, vel, amax, armature):  # pragma: no cover - compiled
+def command_velocity(meta, vel, amax, armature):  # pragma: no cover - compiled
     """Velocity mode (``armature``: amplifier velocity loop) or velocity profiling."""
+    par, st, ist = plant_arrays(meta)
     for i in range(6):
         v, a = vel[i], amax[i]
         if not (_ok(ist, i) and math.isfinite(v) and math.isfinite(a) and a > 0.0):
@@ -163,7 +178,8 @@ def command_velocity(par, st, ist, vel, amax, armature):  # pragma: no cover - c
 
 
 @njit(cache=True)
-def select_torque_path(st, ist):  # pragma: no cover - compiled
+def select_torque_path(meta):  # pragma: no cover - compiled
+    _, st, ist = plant_arrays(meta)
     for i in range(6):
         if not _ok(ist, i):
             _refuse(ist, i)
@@ -173,7 +189,8 @@ def select_torque_path(st, ist):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def write_torques(st, ist, tau):  # pragma: no cover - compiled
+def write_torques(meta, tau):  # pragma: no cover - compiled
+    _, st, ist = plant_arrays(meta)
     for i in range(6):
         if math.isfinite(tau[i]):
             st[S_TAUCMD, i] = tau[i]
@@ -184,8 +201,9 @@ def write_torques(st, ist, tau):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def halt_all(par, st, ist, amax, dt):  # pragma: no cover - compiled
+def halt_all(meta, amax, dt):  # pragma: no cover - compiled
     """Synchronised stop in ``n`` whole servo cycles (see SimWinchDrives.halt_all)."""
+    par, st, ist = plant_arrays(meta)
     speeds = np.empty(6)
     t_stop = 0.0
     for i in range(6):
@@ -206,20 +224,25 @@ def halt_all(par, st, ist, amax, dt):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def disable(ist):  # pragma: no cover - compiled
+def disable(meta):  # pragma: no cover - compiled
+    _, _, ist = plant_arrays(meta)
     for i in range(6):
         ist[I_ENABLED, i] = 0
         ist[I_MODE, i] = MODE_OFF
 
 
 @njit(cache=True)
-def read_counts(ist, mask, out):  # pragma: no cover - compiled
+def read_counts(meta, out):  # pragma: no cover - compiled
+    _, _, ist = plant_arrays(meta)
+    mask = meta[M_MASK]
     for i in range(6):
         out[i] = ist[I_COUNT, i] & mask
 
 
 @njit(cache=True)
-def status_into(st, ist, enabled, mode, flags, code, done, sat, brake, ferr):  # pragma: no cover
+def status_into(meta, enabled, mode, flags, code, done, sat, brake, ferr):  # pragma: no cover
+    """The six boards' status into the arrays of a ``DriveStatus``."""
+    _, st, ist = plant_arrays(meta)
     for i in range(6):
         f = ist[I_FAULT, i]
         enabled[i] = ist[I_ENABLED, i] != 0
@@ -235,6 +258,23 @@ def status_into(st, ist, enabled, mode, flags, code, done, sat, brake, ferr):  #
         done[i] = ist[I_DONE, i] != 0
         sat[i] = ist[I_SAT, i] != 0
         ferr[i] = st[S_FERR, i]
+
+
+STATUS_DTYPES = (np.dtype(np.bool_), np.dtype(np.int8), np.dtype(np.int32), np.dtype(np.int32),
+                 np.dtype(np.bool_), np.dtype(np.bool_), np.dtype(np.bool_), np.dtype(np.float64))
+"""The dtypes of the arrays :func:`status_at` fills, in ``DriveStatus`` order (enabled,
+mode, fault_flags, fault_code, trajectory_complete, saturated, brake_applied,
+following_error_counts)."""
+
+
+@njit(cache=True)
+def status_at(meta, addr):  # pragma: no cover - compiled
+    """:func:`status_into` with the eight output arrays given by address (``addr``,
+    dtypes :data:`STATUS_DTYPES`; booleans as bytes)."""
+    status_into(meta, carray(_u8_pointer(addr[0]), (6,)), carray(_i8_pointer(addr[1]), (6,)),
+                carray(_i32_pointer(addr[2]), (6,)), carray(_i32_pointer(addr[3]), (6,)),
+                carray(_u8_pointer(addr[4]), (6,)), carray(_u8_pointer(addr[5]), (6,)),
+                carray(_u8_pointer(addr[6]), (6,)), carray(_f64_pointer(addr[7]), (6,)))
 
 
 @njit(cache=True)
@@ -260,11 +300,13 @@ AP_CELL_OFFSET, AP_CELL_SCALE, AP_FS_CHANNEL, AP_FS_OFFSET, AP_FS_SCALE, AP_RANG
 
 
 @njit(cache=True)
-def analog_read(out, buf, cells, state, qpos):  # pragma: no cover - compiled
+def analog_read(out, buf, cells, meta):  # pragma: no cover - compiled
     """:func:`analog_into` with its inputs packed: ``buf`` rows are the external
     voltages, the noise, the failed flags (non-zero: NaN) and the parameters
-    (``AP_*``); the force sensor's voltage comes from the plate's joint in ``qpos``
-    and the load-cell tensions from ``state``'s tension row."""
+    (``AP_*``); the force sensor's voltage comes from the plate's joint in MuJoCo's
+    ``qpos`` and the load-cell tensions from the plant state's tension row."""
+    _, state, _ = plant_arrays(meta)
+    qpos = carray(_f64_pointer(meta[M_QPOS]), (meta[M_NQ],))
     par = buf[A_PARAMS]
     fs_volts = par[AP_FS_OFFSET] + par[AP_FS_SCALE] * -qpos[np.int64(par[AP_PLATE_Q])]
     analog_into(out, buf[A_EXTERNAL], buf[A_NOISE], buf[A_FAILED], cells,

@@ -41,18 +41,42 @@ def _vector(x: object, name: str, dtype: type = np.float64) -> np.ndarray:
     return a
 
 
+class _Checked:
+    """Command arguments by call site: the array last accepted as is at each slot is
+    kept (alive, so identity stays meaningful) and passes again without the checks —
+    a controller hands the same preallocated arrays every cycle. An array's dtype
+    and size cannot change in place, and numba's dispatch checks its type anyway."""
+
+    __slots__ = ("last",)
+
+    def __init__(self, slots: int) -> None:
+        self.last: list[object] = [None] * slots
+
+    def vector(self, slot: int, x: object, name: str, dtype: type = np.float64) -> np.ndarray:
+        a = _vector(x, name, dtype)
+        if a is x:
+            self.last[slot] = x
+        return a
+
+
 class SimWinchDrives:
     """Six emulated servo boards (see :class:`~robocrane.devices.interfaces.WinchDrives`)."""
 
     def __init__(self, plant: SimulatedCrane) -> None:
         self._plant = plant
-        self._par, self._st, self._ist = plant.params, plant.state, plant.istate
+        self._meta = plant.kernel_meta
+        self._ist = plant.istate
         bits = plant.counter_bits
         self._bits = bits
-        # (plain ints: numba types them as int64 like np.int64, but unboxes them faster)
         self._mask = -1 if bits >= 64 else (1 << bits) - 1
-        self._half = 0 if bits >= 64 else 1 << (bits - 1)
+        self._enc_sigma = plant.options.noise.encoder_counts
         self._noise = np.zeros(N_DRIVES)
+        self._checked = _Checked(5)
+        # status(): the output arrays by address (two arguments to the compiled call
+        # instead of nine), re-taken whenever a different DriveStatus or array comes
+        self._status_out: DriveStatus | None = None
+        self._status_arrays: tuple[np.ndarray, ...] = ()
+        self._status_addr = np.zeros(8, dtype=np.int64)
         limits = [plant.default_limits_counts(i) for i in range(N_DRIVES)]
         self._vmax_default = np.array([v for v, _ in limits])
         self._amax_default = np.array([a for _, a in limits])
@@ -64,11 +88,11 @@ class SimWinchDrives:
 
     def enable(self) -> None:
         """Enable every drive without a stopping fault; each holds its current count."""
-        boards.enable(self._par, self._st, self._ist, self._vmax_default, self._amax_default)
+        boards.enable(self._meta, self._vmax_default, self._amax_default)
 
     def disable(self) -> None:
         """Motor torque off, brakes applied."""
-        boards.disable(self._ist)
+        boards.disable(self._meta)
 
     def reset_faults(self) -> None:
         """Clear latched faults; a fault whose condition persists latches again."""
@@ -76,8 +100,8 @@ class SimWinchDrives:
 
     def read_counts(self, out: IntArray) -> IntArray:
         """Raw counters in ``[0, 2**bits)`` (plus read noise when enabled)."""
-        boards.read_counts(self._ist, self._mask, out)
-        sigma = self._plant.options.noise.encoder_counts
+        boards.read_counts(self._meta, out)
+        sigma = self._enc_sigma
         if sigma > 0.0:
             self._plant.rng.standard_normal(out=self._noise)
             out += np.rint(self._noise * sigma).astype(np.int64)
@@ -88,28 +112,37 @@ class SimWinchDrives:
         self, target_counts: IntArray, v_max_counts_s: FloatArray, a_max_counts_s2: FloatArray
     ) -> None:
         """Trapezoidal move of every drive to its raw target count."""
+        c = self._checked
+        last = c.last
         boards.command_position(
-            self._par, self._st, self._ist,
-            _vector(target_counts, "target_counts", np.int64),
-            _vector(v_max_counts_s, "v_max_counts_s"),
-            _vector(a_max_counts_s2, "a_max_counts_s2"),
-            self._mask, self._half)
+            self._meta,
+            target_counts if target_counts is last[0] else
+            c.vector(0, target_counts, "target_counts", np.int64),
+            v_max_counts_s if v_max_counts_s is last[1] else
+            c.vector(1, v_max_counts_s, "v_max_counts_s"),
+            a_max_counts_s2 if a_max_counts_s2 is last[2] else
+            c.vector(2, a_max_counts_s2, "a_max_counts_s2"))
 
     def command_velocity(self, v_counts_s: FloatArray, a_max_counts_s2: FloatArray) -> None:
         """Amplifier velocity mode (armature feedback), set-point ramped at ``a_max``."""
-        boards.command_velocity(self._par, self._st, self._ist, _vector(v_counts_s, "v_counts_s"),
-                                _vector(a_max_counts_s2, "a_max_counts_s2"), True)
+        self._velocity(v_counts_s, a_max_counts_s2, True)
 
     def command_velocity_profile(
         self, v_counts_s: FloatArray, a_max_counts_s2: FloatArray
     ) -> None:
         """Board velocity-profiling mode: ramped reference speed, position loop."""
-        boards.command_velocity(self._par, self._st, self._ist, _vector(v_counts_s, "v_counts_s"),
-                                _vector(a_max_counts_s2, "a_max_counts_s2"), False)
+        self._velocity(v_counts_s, a_max_counts_s2, False)
+
+    def _velocity(self, v: FloatArray, a: FloatArray, armature: bool) -> None:
+        c = self._checked
+        last = c.last
+        boards.command_velocity(
+            self._meta, v if v is last[3] else c.vector(3, v, "v_counts_s"),
+            a if a is last[4] else c.vector(4, a, "a_max_counts_s2"), armature)
 
     def select_torque_path(self) -> None:
         """Hand the enabled drives to the D/A path, starting from their current torque."""
-        boards.select_torque_path(self._st, self._ist)
+        boards.select_torque_path(self._meta)
 
     def halt_all(self, a_max_counts_s2: FloatArray | None = None) -> None:
         """Synchronised stop: decelerations scaled so that all six stop together.
@@ -121,16 +154,38 @@ class SimWinchDrives:
         """
         a = (self._amax_default if a_max_counts_s2 is None
              else _vector(a_max_counts_s2, "a_max_counts_s2"))
-        boards.halt_all(self._par, self._st, self._ist, a, self._plant.board_dt_s)
+        boards.halt_all(self._meta, a, self._plant.board_dt_s)
 
     def status(self, out: DriveStatus | None = None) -> DriveStatus:
         """Snapshot of the six boards."""
         st = DriveStatus() if out is None else out
         st.t_s = self._plant.time_s
-        boards.status_into(self._st, self._ist, st.enabled, st.mode, st.fault_flags,
-                           st.fault_code, st.trajectory_complete, st.saturated,
-                           st.brake_applied, st.following_error_counts)
+        if st is not self._status_out or not self._same_arrays(st):
+            self._bind_status(st)
+        boards.status_at(self._meta, self._status_addr)
         return st
+
+    def _same_arrays(self, st: DriveStatus) -> bool:
+        """Whether ``st`` still holds the arrays :meth:`_bind_status` took the addresses of."""
+        a = self._status_arrays
+        return (st.enabled is a[0] and st.mode is a[1] and st.fault_flags is a[2]
+                and st.fault_code is a[3] and st.trajectory_complete is a[4]
+                and st.saturated is a[5] and st.brake_applied is a[6]
+                and st.following_error_counts is a[7])
+
+    def _bind_status(self, st: DriveStatus) -> None:
+        """Take the addresses of ``st``'s arrays (kept alive here) for :func:`boards.status_at`."""
+        arrays = (st.enabled, st.mode, st.fault_flags, st.fault_code, st.trajectory_complete,
+                  st.saturated, st.brake_applied, st.following_error_counts)
+        for a, dtype in zip(arrays, boards.STATUS_DTYPES, strict=True):
+            if (type(a) is not np.ndarray or a.dtype != dtype or a.shape != (N_DRIVES,)
+                    or not a.flags.c_contiguous or not a.flags.writeable):
+                names = ", ".join(str(d) for d in boards.STATUS_DTYPES)
+                raise RobocraneError("DriveStatus arrays must be writeable C-contiguous "
+                                     f"{N_DRIVES}-vectors of ({names})")
+        self._status_addr = np.array([a.ctypes.data for a in arrays], dtype=np.int64)
+        self._status_arrays = arrays
+        self._status_out = st
 
 
 class SimTorqueOutput:
@@ -138,8 +193,11 @@ class SimTorqueOutput:
     :class:`~robocrane.devices.interfaces.TorqueOutput`)."""
 
     def __init__(self, plant: SimulatedCrane) -> None:
-        self._st, self._ist = plant.state, plant.istate
+        self._meta = plant.kernel_meta
+        self._checked = _Checked(1)
 
     def write_torques(self, torques_nm: FloatArray) -> None:
         """Set the six motor torques [N·m, hauling in]; used in ``DriveMode.TORQUE``."""
-        boards.write_torques(self._st, self._ist, _vector(torques_nm, "torques_nm"))
+        c = self._checked
+        boards.write_torques(self._meta, torques_nm if torques_nm is c.last[0] else
+                             c.vector(0, torques_nm, "torques_nm"))

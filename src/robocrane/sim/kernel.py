@@ -159,7 +159,9 @@ M_IST = 11  # ist (N_I, 6) int64
 M_GLO = 12  # glo (N_G,) float64
 M_ROT = 13  # scratch (3, 3) float64
 M_GEO = 14  # scratch (8,) float64
-N_M = 15
+M_MASK = 15  # counter mask 2**bits − 1 (−1 for 64-bit counters)
+M_HALF = 16  # 2**(bits − 1) (0 for 64-bit counters)
+N_M = 17
 
 MODE_OFF = 0
 MODE_POSITION = 1
@@ -470,6 +472,32 @@ def _i64_pointer_typer(typingctx, addr):  # pragma: no cover - compile time
 _i64_pointer: Any = intrinsic(_i64_pointer_typer)
 
 
+def _pointer_intrinsic(element: Any) -> Any:  # pragma: no cover - compile time
+    """An intrinsic taking an int64 address to a pointer to ``element``."""
+    def typer(typingctx, addr):
+        sig = types.CPointer(element)(types.int64)
+
+        def codegen(context, builder, signature, args):
+            return builder.inttoptr(args[0], context.get_value_type(signature.return_type))
+
+        return sig, codegen
+
+    return intrinsic(typer)
+
+
+_u8_pointer: Any = _pointer_intrinsic(types.uint8)
+_i8_pointer: Any = _pointer_intrinsic(types.int8)
+_i32_pointer: Any = _pointer_intrinsic(types.int32)
+
+
+@njit(cache=True, inline="always")
+def plant_arrays(meta):  # pragma: no cover - compiled
+    """The plant's ``par``, ``st`` and ``ist`` from their addresses in ``meta``."""
+    f64 = _f64_pointer
+    return (carray(f64(meta[M_PAR]), (N_P, 6)), carray(f64(meta[M_ST]), (N_S, 6)),
+            carray(_i64_pointer(meta[M_IST]), (N_I, 6)))
+
+
 @njit(cache=True, error_model="numpy")
 def run_native(n, meta):  # pragma: no cover - compiled
     """``n`` physics steps entirely in compiled code.
@@ -483,9 +511,7 @@ def run_native(n, meta):  # pragma: no cover - compiled
     qpos = carray(f64(meta[M_QPOS]), (meta[M_NQ],))
     qvel = carray(f64(meta[M_QVEL]), (nv,))
     qfrc = carray(f64(meta[M_QFRC]), (nv,))
-    par = carray(f64(meta[M_PAR]), (N_P, 6))
-    st = carray(f64(meta[M_ST]), (N_S, 6))
-    ist = carray(_i64_pointer(meta[M_IST]), (N_I, 6))
+    par, st, ist = plant_arrays(meta)
     glo = carray(f64(meta[M_GLO]), (N_G,))
     rot = carray(f64(meta[M_ROT]), (3, 3))
     geo = carray(f64(meta[M_GEO]), (8,))

@@ -213,7 +213,17 @@ class SimulatedCrane:
         ist[k.I_COUNT] = ist[k.I_OFFSET] + counts_now
         self._istate = ist
         self._globals = np.zeros(k.N_G)
+        self._globals[k.G_DT] = self.board_dt_s
+        self._globals[k.G_NSUB] = self.board_steps
         self._faults: set[Fault] = set()
+        self._meta = self._kernel_meta()
+        steppers = native_steppers()
+        if opts.native is True and steppers is None:
+            raise RobocraneError("native stepping is not available with this MuJoCo build")
+        self._native = steppers is not None and opts.native is not False
+        if steppers is not None and self._native:
+            self._meta[k.M_STEP1], self._meta[k.M_STEP2] = steppers
+            self._meta[k.M_MODEL], self._meta[k.M_DATA] = addresses(m, d)
 
         # -- devices ---------------------------------------------------------------
         self.drives = SimWinchDrives(self)
@@ -223,14 +233,6 @@ class SimulatedCrane:
         if opts.drives_enabled:
             self.drives.enable()
 
-        self.globals[k.G_DT] = self.board_dt_s
-        self.globals[k.G_NSUB] = self.board_steps
-        steppers = native_steppers()
-        if opts.native is True and steppers is None:
-            raise RobocraneError("native stepping is not available with this MuJoCo build")
-        self._meta: np.ndarray | None = None
-        if steppers is not None and opts.native is not False:
-            self._meta = self._native_meta(steppers)
 
     def _parameters(self, lam: FloatArray) -> np.ndarray:
         """The kernel's parameter rows (``kernel.P_*``) from the model and the gains.
@@ -266,13 +268,12 @@ class SimulatedCrane:
         p[k.P_B_PT:k.P_B_PT + 3] = crane.platform_points.T
         return p
 
-    def _native_meta(self, steppers: tuple[int, int]) -> np.ndarray:
-        """The int64 vector of addresses and sizes :func:`kernel.run_native` reads."""
+    def _kernel_meta(self) -> np.ndarray:
+        """The int64 vector of addresses and sizes the compiled code reads (rows
+        ``kernel.M_*``; MuJoCo's entry points and structs are added when stepping
+        natively)."""
         m, d = self.model, self.data
         meta = np.zeros(k.N_M, dtype=np.int64)
-        mp, dp = addresses(m, d)
-        meta[k.M_STEP1], meta[k.M_STEP2] = steppers
-        meta[k.M_MODEL], meta[k.M_DATA] = mp, dp
         for row, arr in ((k.M_QPOS, d.qpos), (k.M_QVEL, d.qvel), (k.M_QFRC, d.qfrc_applied)):
             if not arr.flags.c_contiguous or arr.dtype != np.float64:
                 raise RobocraneError("unexpected MuJoCo array layout")
@@ -290,6 +291,9 @@ class SimulatedCrane:
             if arr.shape != shape or arr.dtype != dtype or not arr.flags.c_contiguous:
                 raise RobocraneError("unexpected kernel array layout")
             meta[row] = arr.ctypes.data
+        bits = self.counter_bits
+        meta[k.M_MASK] = -1 if bits >= 64 else (1 << bits) - 1
+        meta[k.M_HALF] = 0 if bits >= 64 else 1 << (bits - 1)
         return meta
 
     def _payload(
@@ -353,14 +357,20 @@ class SimulatedCrane:
     @property
     def native(self) -> bool:
         """Whether batches of steps run in compiled code (else a Python loop)."""
-        return self._meta is not None
+        return self._native
+
+    @property
+    def kernel_meta(self) -> np.ndarray:
+        """Addresses of the plant's kernel arrays (rows ``kernel.M_*``), for the
+        compiled device handlers (:mod:`robocrane.sim.boards`); read-only use."""
+        return self._meta
 
     def step(self, n: int = 1) -> None:
         """Advance ``n`` physics steps (MuJoCo; each :attr:`board_steps` steps of the
         cables, winches and boards)."""
         if n <= 0:
             return
-        if self._meta is not None:
+        if self._native:
             k.run_native(n, self._meta)
         else:
             m, d = self.model, self.data
