@@ -16,7 +16,7 @@ import math
 import numpy as np
 from numba import njit
 
-from robocrane._kernels import _apply_step, geometric_stiffness_into, solve6, structure_into
+from robocrane._kernels import _apply_step, solve6, structure_into
 
 STATE_OK = 0
 STATE_SINGULAR = 1
@@ -44,25 +44,184 @@ def gravity_into(pose, gravity, masses, coms, w):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
+def lu6(m, work, piv):  # pragma: no cover - compiled
+    """Factor ``m`` (6×6) once for :func:`lu6_solve`: the elimination of
+    :func:`robocrane._kernels.solve6` (same pivots, same singularity test), with each
+    step's row multipliers kept below the diagonal of ``work (6, ≥6)`` and the pivot
+    rows in ``piv (6,)`` (as floats).
+
+    Solving several right-hand sides with one factorisation gives bit for bit what
+    :func:`~robocrane._kernels.solve6` gives for each: the operations on a right-hand
+    side are the same, in the same order. Returns False when singular.
+    """
+    scale = 0.0
+    for i in range(6):
+        for j in range(6):
+            v = m[i, j]
+            work[i, j] = v
+            if abs(v) > scale:
+                scale = abs(v)
+    if not scale > 0.0:
+        return False
+    tiny = 1e-14 * scale
+    for c in range(6):
+        p = c
+        best = abs(work[c, c])
+        for r in range(c + 1, 6):
+            if abs(work[r, c]) > best:
+                best = abs(work[r, c])
+                p = r
+        if not best > tiny:
+            return False
+        piv[c] = p
+        if p != c:
+            for j in range(c, 6):
+                tmp = work[c, j]
+                work[c, j] = work[p, j]
+                work[p, j] = tmp
+        inv = 1.0 / work[c, c]
+        for r in range(c + 1, 6):
+            f = work[r, c] * inv
+            # (column c below the diagonal is never read again by the elimination)
+            work[r, c] = f
+            if f != 0.0:
+                for j in range(c + 1, 6):
+                    work[r, j] -= f * work[c, j]
+    return True
+
+
+@njit(cache=True)
+def lu6_solve(work, piv, y, x):  # pragma: no cover - compiled
+    """``x`` solving ``m·x = y`` from :func:`lu6`'s factorisation; ``y (6,)`` is overwritten."""
+    for c in range(6):
+        p = int(piv[c])
+        if p != c:
+            tmp = y[c]
+            y[c] = y[p]
+            y[p] = tmp
+        yc = y[c]
+        for r in range(c + 1, 6):
+            f = work[r, c]
+            if f != 0.0:
+                y[r] -= f * yc
+    for i in range(5, -1, -1):
+        s = y[i]
+        for j in range(i + 1, 6):
+            s -= work[i, j] * x[j]
+        x[i] = s / work[i, i]
+
+
+@njit(cache=True)
+def lu6_solve_columns(work, piv, y):  # pragma: no cover - compiled
+    """:func:`lu6_solve` for the six columns of ``y (6, 6)`` at once, in place (each
+    column sees the same operations in the same order; interleaving them only lets
+    the processor overlap the six dependency chains)."""
+    for c in range(6):
+        p = int(piv[c])
+        if p != c:
+            for j in range(6):
+                tmp = y[c, j]
+                y[c, j] = y[p, j]
+                y[p, j] = tmp
+        for r in range(c + 1, 6):
+            f = work[r, c]
+            if f != 0.0:
+                for j in range(6):
+                    y[r, j] -= f * y[c, j]
+    for i in range(5, -1, -1):
+        d = work[i, i]
+        for j in range(6):
+            s = y[i, j]
+            for k in range(i + 1, 6):
+                s -= work[i, k] * y[k, j]
+            y[i, j] = s / d
+
+
+@njit(cache=True)
+def _dot3(a0, a1, a2, b0, b1, b2):  # pragma: no cover - compiled
+    """``a·b`` summed as the library's 3×3 loops do (from 0.0, in index order)."""
+    return ((0.0 + a0 * b0) + a1 * b1) + a2 * b2
+
+
+@njit(cache=True)
+def geometric_stiffness(pose, a, b, t, out):  # pragma: no cover - compiled
+    """:func:`robocrane._kernels.geometric_stiffness_into` with its 3×3 temporaries in
+    registers instead of four arrays allocated per call: the same arithmetic in the
+    same order (so the same bits, signed zeros included)."""
+    for i in range(6):
+        for j in range(6):
+            out[i, j] = 0.0
+    for c in range(6):
+        bx = b[c, 0]
+        by = b[c, 1]
+        bz = b[c, 2]
+        r0 = pose[0, 0] * bx + pose[0, 1] * by + pose[0, 2] * bz
+        r1 = pose[1, 0] * bx + pose[1, 1] * by + pose[1, 2] * bz
+        r2 = pose[2, 0] * bx + pose[2, 1] * by + pose[2, 2] * bz
+        l0 = a[c, 0] - (pose[0, 3] + r0)
+        l1 = a[c, 1] - (pose[1, 3] + r1)
+        l2 = a[c, 2] - (pose[2, 3] + r2)
+        ln = math.sqrt(l0 * l0 + l1 * l1 + l2 * l2)
+        u0 = l0 / ln
+        u1 = l1 / ln
+        u2 = l2 / ln
+        tc = t[c]
+        s = tc / ln
+        # P = I − u uᵀ, [r], [u] (rows)
+        pm = ((1.0 - u0 * u0, 0.0 - u0 * u1, 0.0 - u0 * u2),
+              (0.0 - u1 * u0, 1.0 - u1 * u1, 0.0 - u1 * u2),
+              (0.0 - u2 * u0, 0.0 - u2 * u1, 1.0 - u2 * u2))
+        rx = ((0.0, -r2, r1), (r2, 0.0, -r0), (-r1, r0, 0.0))
+        ux = ((0.0, -u2, u1), (u2, 0.0, -u0), (-u1, u0, 0.0))
+        # pr = P [r]
+        p0, p1, p2 = pm
+        x0, x1, x2 = rx
+        pr = ((_dot3(p0[0], p0[1], p0[2], x0[0], x1[0], x2[0]),
+               _dot3(p0[0], p0[1], p0[2], x0[1], x1[1], x2[1]),
+               _dot3(p0[0], p0[1], p0[2], x0[2], x1[2], x2[2])),
+              (_dot3(p1[0], p1[1], p1[2], x0[0], x1[0], x2[0]),
+               _dot3(p1[0], p1[1], p1[2], x0[1], x1[1], x2[1]),
+               _dot3(p1[0], p1[1], p1[2], x0[2], x1[2], x2[2])),
+              (_dot3(p2[0], p2[1], p2[2], x0[0], x1[0], x2[0]),
+               _dot3(p2[0], p2[1], p2[2], x0[1], x1[1], x2[1]),
+               _dot3(p2[0], p2[1], p2[2], x0[2], x1[2], x2[2])))
+        for i in range(3):
+            pi = pm[i]
+            ri = rx[i]
+            ui = ux[i]
+            qi = pr[i]
+            for j in range(3):
+                out[i, j] += s * pi[j]
+                out[i, 3 + j] -= s * qi[j]
+                rp = _dot3(ri[0], ri[1], ri[2], pm[0][j], pm[1][j], pm[2][j])  # ([r] P)_ij
+                rpr = _dot3(ri[0], ri[1], ri[2], pr[0][j], pr[1][j], pr[2][j])  # ([r] P [r])_ij
+                urx = _dot3(ui[0], ui[1], ui[2], rx[0][j], rx[1][j], rx[2][j])  # ([u][r])_ij
+                out[3 + i, j] += s * rp
+                out[3 + i, 3 + j] -= s * rpr + tc * urx
+
+
+@njit(cache=True)
 def tension_state(pose, a, b, gravity, masses, coms, extra, w_mat, lengths, tens, jac,
                   ws):  # pragma: no cover - compiled
     """Fill W, lengths, static tensions and ``J_t``; ``extra (6,)`` is an added wrench.
 
     ``ws`` is a float64 workspace of at least 150 entries. Returns ``STATE_OK``
-    or ``STATE_SINGULAR``.
+    or ``STATE_SINGULAR``. W is factored once (:func:`lu6`) for the tensions and the
+    six columns of ``J_t``.
     """
     wext = ws[0:6]
     rhs = ws[6:12]
-    col = ws[12:18]
     work = ws[18:60].reshape((6, 7))
     kmat = ws[60:96].reshape((6, 6))
+    piv = ws[96:102]
     structure_into(pose, a, b, w_mat, lengths)
     gravity_into(pose, gravity, masses, coms, wext)
     for i in range(6):
         rhs[i] = -(wext[i] + extra[i])
-    if not solve6(w_mat, rhs, tens, work):
+    if not lu6(w_mat, work, piv):
         return STATE_SINGULAR
-    geometric_stiffness_into(pose, a, b, tens, kmat)
+    lu6_solve(work, piv, rhs, tens)
+    geometric_stiffness(pose, a, b, tens, kmat)
     # K_load = −[f][R c] per load, in the rotational block
     for k in range(masses.shape[0]):
         m = masses[k]
@@ -82,13 +241,10 @@ def tension_state(pose, a, b, gravity, masses, coms, extra, w_mat, lengths, tens
                 if i == j:
                     v -= fc
                 kmat[3 + i, 3 + j] -= v
-    for j in range(6):
-        for i in range(6):
-            rhs[i] = kmat[i, j]
-        if not solve6(w_mat, rhs, col, work):
-            return STATE_SINGULAR
-        for i in range(6):
-            jac[i, j] = col[i]
+    for i in range(6):
+        for j in range(6):
+            jac[i, j] = kmat[i, j]
+    lu6_solve_columns(work, piv, jac)
     return STATE_OK
 
 
