@@ -100,3 +100,43 @@ def test_broad_phase_matches_numpy_reference(large: Crane) -> None:
         assert best == gaps.min()
         near += int(best <= model.horizon_m)
     assert near > 0
+
+
+def test_tension_kernels_are_the_library_arithmetic_bit_for_bit() -> None:
+    """One factorisation for seven right-hand sides and the register-held geometric
+    stiffness give exactly what ``solve6`` and ``geometric_stiffness_into`` give."""
+    from robocrane._kernels import geometric_stiffness_into, solve6, structure_into
+    from robocrane.control.kernels import geometric_stiffness, lu6, lu6_solve, lu6_solve_columns
+
+    rng = np.random.default_rng(42)
+    a = rng.normal(size=(6, 3)) * 3.0
+    for k in range(300):
+        pose = np.eye(4)
+        pose[:3, :3] = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        pose[:3, 3] = rng.normal(size=3)
+        b = rng.normal(size=(6, 3)) * 0.5
+        if k % 10 == 0:
+            b[k % 6] = 0.0  # exact zeros (signed zeros must match too)
+        t = rng.normal(size=6) * 1000.0
+        ref, got = np.empty((6, 6)), np.empty((6, 6))
+        geometric_stiffness_into(pose, a, b, t, ref)
+        geometric_stiffness(pose, a, b, t, got)
+        assert np.array_equal(ref.view(np.int64), got.view(np.int64))
+        w, lengths = np.empty((6, 6)), np.empty(6)
+        structure_into(pose, a, b, w, lengths)
+        rhs = rng.normal(size=(6, 6))
+        work, x = np.empty((6, 7)), np.empty(6)
+        ok = True
+        for j in range(6):
+            ok = solve6(w, rhs[:, j].copy(), x, work)
+            ref[:, j] = x
+        lu, piv = np.empty((6, 7)), np.empty(6)
+        assert lu6(w, lu, piv) == ok
+        if ok:
+            cols = rhs.copy()
+            lu6_solve_columns(lu, piv, cols)
+            assert np.array_equal(ref.view(np.int64), cols.view(np.int64))
+            y = rhs[:, 0].copy()
+            lu6_solve(lu, piv, y, x)
+            assert np.array_equal(ref[:, 0].view(np.int64), x.view(np.int64))
+
