@@ -140,3 +140,20 @@ def test_tension_kernels_are_the_library_arithmetic_bit_for_bit() -> None:
             lu6_solve(lu, piv, y, x)
             assert np.array_equal(ref[:, 0].view(np.int64), x.view(np.int64))
 
+
+def test_gi_row_products_are_the_per_row_sums_bit_for_bit() -> None:
+    """The solver's side-by-side row products equal its per-constraint dot products."""
+    from robocrane.control.dualqp import _normal_dot, _row_dots, _row_squares
+
+    rng = np.random.default_rng(43)
+    n, m = 12, 42
+    c = rng.normal(size=(m, n))
+    c[rng.random(size=(m, n)) < 0.4] = 0.0
+    x = rng.normal(size=n)
+    out = np.empty(m)
+    _row_dots(c, x, m, n, out)
+    ref = np.array([_normal_dot(n + r, n, c, x) for r in range(m)])
+    assert np.array_equal(ref.view(np.int64), out.view(np.int64))
+    _row_squares(c, m, n, out)
+    ref = np.array([_normal_dot(n + r, n, c, c[r]) for r in range(m)])
+    assert np.array_equal(ref.view(np.int64), out.view(np.int64))

@@ -34,6 +34,10 @@ from robocrane.control.qp import (
 
 N_CHANNELS = 16
 """A/D channels the controller reads."""
+# (numba's on-disk cache checks only a function's own source file: the offsets below are
+# compiled into this module's stage functions as constants, and the kernels they call
+# are linked in. A change of the layout or of a kernel in another module must come
+# with an edit of this file, or a stale cache keeps the old offsets and code.)
 GI_FLOATS, GI_INTS = workspace_sizes(N_VARS, N_ROWS)
 
 #: scalars in the float buffer (``scalars``)

@@ -46,7 +46,7 @@ SETTINGS = ("primal_tol", "iter_limit", "dependency_tol")
 
 def workspace_sizes(n: int, m: int) -> tuple[int, int]:
     """(float64 entries, int64 entries) of the workspaces for ``n`` variables, ``m`` rows."""
-    return 4 * n * n + 8 * n + m, n + 2
+    return 4 * n * n + 8 * n + 2 * m, n + 2
 
 
 @njit(cache=True)
@@ -59,6 +59,29 @@ def _normal_dot(j, n, c, x):  # pragma: no cover - compiled
     for k in range(n):
         s += c[r, k] * x[k]
     return s
+
+
+@njit(cache=True)
+def _row_dots(c, y, m, n, out):  # pragma: no cover - compiled
+    """``out[r] = c[r]·y`` for the ``m`` rows of ``c``, each summed from 0.0 in column
+    order exactly as :func:`_normal_dot` does; the rows are accumulated side by side
+    so that their independent sums overlap."""
+    for r in range(m):
+        out[r] = 0.0
+    for k in range(n):
+        yk = y[k]
+        for r in range(m):
+            out[r] += c[r, k] * yk
+
+
+@njit(cache=True)
+def _row_squares(c, m, n, out):  # pragma: no cover - compiled
+    """``out[r] = c[r]·c[r]``, summed like :func:`_row_dots`."""
+    for r in range(m):
+        out[r] = 0.0
+    for k in range(n):
+        for r in range(m):
+            out[r] += c[r, k] * c[r, k]
 
 
 @njit(cache=True)
@@ -147,6 +170,8 @@ def gi_solve(h, g, c, lower, upper, x, ws, iws, settings):  # pragma: no cover -
     tmp = ws[o + 5 * n:o + 6 * n]
     o += 6 * n
     anorm = ws[o:o + n + m]
+    o += n + m
+    cx = ws[o:o + m]
     act = iws[2:2 + n]
     iws[0] = 0
     iws[1] = 0
@@ -174,18 +199,14 @@ def gi_solve(h, g, c, lower, upper, x, ws, iws, settings):  # pragma: no cover -
         tmp[i] = v / lmat[i, i]
     _backward(lmat, tmp, n, x)
     # constraint normal norms (for choosing the most violated in scaled terms)
+    _row_squares(c, m, n, cx)
     for j in range(n + m):
-        if j < n:
-            anorm[j] = 1.0
-        else:
-            s = 0.0
-            for k in range(n):
-                s += c[j - n, k] * c[j - n, k]
-            anorm[j] = math.sqrt(s)
+        anorm[j] = 1.0 if j < n else math.sqrt(cx[j - n])
     k_act = 0
     iters = 0
     while True:
         # the most violated constraint (scaled by its normal's length)
+        _row_dots(c, x, m, n, cx)
         worst = -tol
         p = -1
         side = 0.0
@@ -201,7 +222,7 @@ def gi_solve(h, g, c, lower, upper, x, ws, iws, settings):  # pragma: no cover -
                     break
             if skip:
                 continue
-            v = _normal_dot(j, n, c, x)
+            v = x[j] if j < n else cx[j - n]
             scale = anorm[j] if anorm[j] > 0.0 else 1.0
             if lo > -INF_BOUND:
                 viol = (v - lo) / scale
