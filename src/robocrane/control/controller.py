@@ -101,6 +101,24 @@ FK_MAX_ITERATIONS = 20
 
 STAGES = ("sense", "estimate", "decide", "qp", "check", "shape", "output", "total")
 
+# the cycle's names as module globals: an enum member looked up on its class costs
+# ~0.3 µs on the target machine (a global ~0.03 µs), a module attribute twice a global
+_perf_counter = time.perf_counter
+_OFF, _FORCE, _STIFFNESS, _HOME, _STOPPED, _FAULT = (
+    Mode.OFF, Mode.FORCE, Mode.STIFFNESS, Mode.HOME, Mode.STOPPED, Mode.FAULT)
+_SENSE_OK = kernels.SENSE_OK
+_sense_stage = cycle.sense_stage
+_estimate_stage = cycle.estimate_stage
+_twist_stage = cycle.twist_stage
+_qp_stage = cycle.qp_stage
+_check_stage = cycle.check_stage
+_output_stage = cycle.output_stage
+# offsets of the scalars the cycle reads from (or writes to) the packed float buffer
+_F_SENSE_OUT = cycle.F_OFFSETS["sense_out"]
+_F_FK_INFO = cycle.F_OFFSETS["fk_info"]
+_F_QP_PARAMS = cycle.F_OFFSETS["qp_params"]
+_F_STEP_INFO = cycle.F_OFFSETS["step_info"]
+
 
 @dataclass
 class Devices:
@@ -283,6 +301,10 @@ class Controller:
         self.board_v_counts = np.abs(self.cpm) * (lim.cable_speed_m_s * BOARD_SPEED_FACTOR)
         self.board_a_counts = np.abs(self.cpm) * (lim.cable_accel_m_s2 * BOARD_ACCEL_FACTOR)
         self.status = StepStatus(rate=s.rate)
+        # the cycle writes its timings and reads the packed scalars through memoryviews
+        # (Python floats in and out, without numpy's scalar machinery)
+        self._timings = self.status.timings_s.data.cast("B").cast("d")
+        self._fview = pk.fbuf.data.cast("B").cast("d")
         self._started = False
 
     # -- construction ------------------------------------------------------------
@@ -402,132 +424,153 @@ class Controller:
     def step(self) -> StepStatus:
         """Run one control cycle; never raises (faults are latched and reported)."""
         st = self.status
-        clock = time.perf_counter
-        t0 = clock()
+        t0 = _perf_counter()
         try:
             self._step(st, t0)
         except Exception as exc:  # a device or binding failed: stop everything, report
             self._fault(f"unexpected {type(exc).__name__}: {exc}")
             self._output_halt()
-        st.mode = self.mode.mode
-        st.frame = self.mode.frame
-        st.rate = self.mode.rate
-        st.fault = self.mode.fault_reason
-        st.timings_s[7] = clock() - t0
+        ms = self.mode
+        st.mode = ms.mode
+        st.frame = ms.frame
+        st.rate = ms.rate
+        st.fault = ms.fault_reason
+        self._timings[7] = _perf_counter() - t0
         self.cycle += 1
         return st
 
     def _step(self, st: StepStatus, t0: float) -> None:
-        clock = time.perf_counter
+        # (the hot path: module-level names instead of enum and module attribute
+        # lookups, scalars read through memoryviews of the packed buffers and written
+        # through one of the timings; each costs a fraction of a numpy scalar access)
+        clock = _perf_counter
+        tm = self._timings
+        fv = self._fview
         dev = self.devices
         if not self._started:
             self.start()
-        st.t_s = dev.clock.now()
+        st.t_s = now = dev.clock.now()
         # 1. sense
-        dev.drives.read_counts(self.raw_counts)
-        if dev.analog is not None:
-            dev.analog.read(self.analog_buf)
+        drives = dev.drives
+        drives.read_counts(self.raw_counts)
+        analog = dev.analog
+        if analog is not None:
+            analog.read(self.analog_buf)
         op = dev.operator.read()
-        ds = dev.drives.status(self.drive_status)
-        sense_out = self.sense_out
+        ds = drives.status(self.drive_status)
         pk = self.pack
-        code = cycle.sense_stage(pk.fbuf, pk.ibuf, ds.fault_flags, op.axes)
-        fz = float(sense_out[1])
-        st.force_z_n = fz
-        stale = op.stale or (st.t_s - op.t_s) > self.settings.operator_timeout_s
-        st.stale_input = stale
+        fb = pk.fbuf
+        ib = pk.ibuf
+        code = _sense_stage(fb, ib, ds.fault_flags, op.axes)
+        st.force_z_n = fz = fv[_F_SENSE_OUT + 1]
+        st.stale_input = stale = op.stale or (now - op.t_s) > self.settings.operator_timeout_s
         mode = self.mode.mode
-        if (code != kernels.SENSE_OK or (sense_out[2] != 0.0 and mode != Mode.OFF)) and \
-                mode != Mode.FAULT and mode != Mode.STOPPED:
-            self._sense_fault(code, mode, float(sense_out[0]), fz, ds)
+        if (code != _SENSE_OK or (fv[_F_SENSE_OUT + 2] != 0.0 and mode != _OFF)) and \
+                mode != _FAULT and mode != _STOPPED:
+            self._sense_fault(code, mode, fv[_F_SENSE_OUT], fz, ds)
         t1 = clock()
-        st.timings_s[0] = t1 - t0
+        tm[0] = t1 - t0
         # 2. estimate
         # (the guess moves to the estimate when it converged or its residual is small)
-        accepted = cycle.estimate_stage(pk.fbuf, pk.ibuf)
-        fk_info = self.fk_info
-        st.fk_iterations = int(fk_info[1])
-        st.fk_residual_m = resid = float(fk_info[2])
-        if not accepted and self.mode.mode not in (Mode.FAULT, Mode.STOPPED):
-            self._fault(f"forward kinematics failed (residual {resid:.2e} m)")
+        accepted = _estimate_stage(fb, ib)
+        st.fk_iterations = int(fv[_F_FK_INFO + 1])
+        st.fk_residual_m = resid = fv[_F_FK_INFO + 2]
+        if not accepted:
+            mode = self.mode.mode
+            if mode != _FAULT and mode != _STOPPED:
+                self._fault(f"forward kinematics failed (residual {resid:.2e} m)")
         t2 = clock()
-        st.timings_s[1] = t2 - t1
+        tm[1] = t2 - t1
         # 3. decide: buttons (press edges), then the desired twist
-        if op.buttons != self.buttons_prev:
-            for b in op.buttons - self.buttons_prev:
+        buttons = op.buttons
+        if buttons != self.buttons_prev:
+            for b in buttons - self.buttons_prev:
                 name = self.settings.buttons.get(b)
                 if name is not None:
                     self.command(name)
-            self.buttons_prev = op.buttons
+            self.buttons_prev = buttons
         mode = self.mode.mode
-        if mode in (Mode.OFF, Mode.STOPPED, Mode.FAULT):
+        if mode == _OFF or mode == _STOPPED or mode == _FAULT:
             self._idle_outputs(st)
-            st.timings_s[2] = clock() - t2
+            tm[2] = clock() - t2
             return
         if stale:  # (the sense stage copied the axes)
             self.axes[:] = 0.0
         self._desired_twist(mode, fz)
         t3 = clock()
-        st.timings_s[2] = t3 - t2
-        if mode == Mode.STIFFNESS:
+        tm[2] = t3 - t2
+        if mode == _STIFFNESS:
             self._stiffness_cycle(st)
             st.timings_s[3:7] = 0.0
-            st.timings_s[6] = clock() - t3
+            tm[6] = clock() - t3
             return
         # 4. qp at the commanded pose
-        c = self.crane
         self._clearance(mode)
-        q = self.qp
-        self.qp_params[P_CLEARANCE] = self._clearance_target(mode)
+        s = self.settings
+        fv[_F_QP_PARAMS + P_CLEARANCE] = s.force_clearance_m if mode == _FORCE else s.clearance_m
         if self._gi is not None:
-            ok = cycle.qp_stage(pk.fbuf, pk.ibuf, self.n_clear, self.use_cells) == QP_OK
+            ok = _qp_stage(fb, ib, self.n_clear, self.use_cells) == QP_OK
             if self.qp_log is not None:  # recording for the solver comparison (off by default)
+                q = self.qp
                 self.qp_log.append((q.h.copy(), q.g.copy(), q.c.copy(), q.lower.copy(),
                                     q.upper.copy()))
         else:
-            sstate = prepare_qp(self.pose_cmd, c.base_points, c.platform_points, c.gravity,
-                                self.masses, self.coms, self.extra, self.w_mat,
-                                self.lengths_cmd, self.tensions_cmd, self.j_t, self.ws_state,
-                                self.plane_n, self.plane_d, self.attach_r, self.plane_dist,
-                                self.t_meas, self.use_cells, self.t_lo_est, self.t_hi_est,
-                                q.h, q.g, q.c, q.l, q.u, q.lb, q.ub, self.xi_des, self.xi_prev,
-                                self.lspeed_prev, self.clear_grad, self.clear_d, self.n_clear,
-                                self.weights, self.qp_params)
-            if self.qp_log is not None:
-                self.qp_log.append((q.h.copy(), q.g.copy(), q.c.copy(), q.lower.copy(),
-                                    q.upper.copy()))
-            ok = sstate == kernels.STATE_OK and q.solve() == STATUS_OK
-            if ok:
-                self.xi[:] = q.x[:6]
-            else:
-                self.xi[:] = 0.0
-            self._x[:] = q.x  # (the check stage reads the solution from the pack)
+            ok = self._qp_generic()
         st.qp_ok = ok
         t4 = clock()
-        st.timings_s[3] = t4 - t3
+        tm[3] = t4 - t3
         # 5. exact check of the next commanded pose
-        info = self.step_info
-        cycle.check_stage(pk.fbuf, pk.ibuf, ok)
-        frac = float(info[0])
-        st.step_fraction = frac
+        _check_stage(fb, ib, ok)
+        st.step_fraction = frac = fv[_F_STEP_INFO]
         if frac > 0.0:
-            st.min_margin_n = float(info[1])
-            st.limiting_cable = int(info[2])
-        st.active = int(info[3])
+            st.min_margin_n = fv[_F_STEP_INFO + 1]
+            st.limiting_cable = int(fv[_F_STEP_INFO + 2])
+        active = int(fv[_F_STEP_INFO + 3])
         if frac < 1.0:
-            st.active |= 1 << 6
+            active |= 1 << 6
+        st.active = active
         t5 = clock()
-        st.timings_s[4] = t5 - t4
+        tm[4] = t5 - t4
         # 6. shape (lengths_next: the checked pose's cable lengths, from finish_step)
         if self.profiles.update_snapped(self.lengths_next, self._lspeed_target) == PROFILE_ERROR:
             self._fault("profile generator rejected its input")
             self._output_halt()
             return
         t6 = clock()
-        st.timings_s[5] = t6 - t5
+        tm[5] = t6 - t5
         # 7. output
-        self._output()
-        st.timings_s[6] = clock() - t6
+        if s.output == "position":
+            # the boards' own trapezoid limits sit above the profile's so they follow it
+            _output_stage(fb, ib)  # the profile's set-points (the pack's view) -> counts
+            drives.command_position(self.setpoint_counts, self.board_v_counts,
+                                    self.board_a_counts)
+        else:
+            self._output()
+        tm[6] = clock() - t6
+
+    def _qp_generic(self) -> bool:
+        """The QP stage with a solver other than the compiled ``gi``: the compiled
+        preparation, then the solver's own call."""
+        c = self.crane
+        q = self.qp
+        sstate = prepare_qp(self.pose_cmd, c.base_points, c.platform_points, c.gravity,
+                            self.masses, self.coms, self.extra, self.w_mat,
+                            self.lengths_cmd, self.tensions_cmd, self.j_t, self.ws_state,
+                            self.plane_n, self.plane_d, self.attach_r, self.plane_dist,
+                            self.t_meas, self.use_cells, self.t_lo_est, self.t_hi_est,
+                            q.h, q.g, q.c, q.l, q.u, q.lb, q.ub, self.xi_des, self.xi_prev,
+                            self.lspeed_prev, self.clear_grad, self.clear_d, self.n_clear,
+                            self.weights, self.qp_params)
+        if self.qp_log is not None:
+            self.qp_log.append((q.h.copy(), q.g.copy(), q.c.copy(), q.lower.copy(),
+                                q.upper.copy()))
+        ok = sstate == kernels.STATE_OK and q.solve() == STATUS_OK
+        if ok:
+            self.xi[:] = q.x[:6]
+        else:
+            self.xi[:] = 0.0
+        self._x[:] = q.x  # (the check stage reads the solution from the pack)
+        return ok
 
     def _sense_fault(self, code: int, mode: Mode, jump: float, fz: float,
                      ds: DriveStatus) -> None:
@@ -536,7 +579,7 @@ class Controller:
             self._fault(f"encoder jump of {jump:.3f} m in one cycle")
         elif code == kernels.SENSE_FORCE:
             self._fault(f"contact-force reading out of range ({fz})")
-        elif mode != Mode.OFF and ds.any_fault:
+        elif mode != _OFF and ds.any_fault:
             # (disabled drives may report old faults; they are reset on servo-on)
             self._fault("drive fault: " + "; ".join(ds.describe()))
         elif code == kernels.SENSE_AXES:
@@ -546,31 +589,13 @@ class Controller:
 
     # -- decide helpers ------------------------------------------------------------
     def _desired_twist(self, mode: Mode, fz: float) -> None:
-        s = self.settings
-        lim = self.lim
-        ms = self.mode
-        if mode == Mode.HOME:
-            # proportional move to home, capped by the rate-scaled speed limits
-            err_p = self.crane.home[:3, 3] - self.pose_cmd[:3, 3]
-            err_r = log_so3(self.crane.home[:3, :3] @ self.pose_cmd[:3, :3].T)
-            dp = float(np.linalg.norm(err_p))
-            dr = float(np.linalg.norm(err_r))
-            if dp < 1e-3 and dr < 1e-3:
-                before = ms.mode
-                ms.mode = Mode.RATE
-                ms.events.append((self.status.t_s, "home reached -> rate"))
-                self._on_mode_change(before)
-                self.xi_des[:] = 0.0
-                return
-            rate = max(ms.rate, 0.2)
-            v = min(s.home_gain_1_s * dp, rate * lim.platform_speed_m_s)
-            w = min(s.home_gain_1_s * dr, rate * lim.platform_angular_speed_rad_s)
-            self.xi_des[:3] = err_p * (v / dp) if dp > 0 else 0.0
-            self.xi_des[3:] = err_r * (w / dr) if dr > 0 else 0.0
+        if mode == _HOME:
+            self._home_twist()
             return
         if self.auto_twist is not None:  # an automatic procedure drives (e.g. identification)
             self.xi_des[:] = self.auto_twist
             return
+        ms = self.mode
         if ms.translate_only:
             self.axes[3:] = 0.0
             if ms.translate_axis < 0:
@@ -580,12 +605,14 @@ class Controller:
             for i in range(3):
                 if i != ms.translate_axis:
                     self.axes[i] = 0.0
-        if ms.frame in (FRAME_TOOL, FRAME_BASE_ALIGNED) and ms.tool:
+        frame = ms.frame
+        if (frame == FRAME_TOOL or frame == FRAME_BASE_ALIGNED) and ms.tool:
             self.tool_pose[:] = self.crane.tools[ms.tool]
         # operator_twist on the pack (axes, pose_cmd, tool_pose -> xi_des)
-        cycle.twist_stage(self.pack.fbuf, ms.rate, ms.frame)
-        if mode == Mode.FORCE:
+        _twist_stage(self.pack.fbuf, ms.rate, frame)
+        if mode == _FORCE:
             # admittance along platform Z: the operator keeps the other five axes
+            s = self.settings
             rot = self.pose_cmd[:3, :3]
             z = rot[:, 2]
             v_adm = s.force_gain_m_s_per_n * (s.force_setpoint_n - fz)
@@ -593,9 +620,27 @@ class Controller:
             along = float(self.xi_des[:3] @ z)
             self.xi_des[:3] += (v_adm - along) * z
 
-    def _clearance_target(self, mode: Mode) -> float:
+    def _home_twist(self) -> None:
+        """Home mode: a proportional move to home, capped by the rate-scaled speed limits."""
         s = self.settings
-        return s.force_clearance_m if mode == Mode.FORCE else s.clearance_m
+        lim = self.lim
+        ms = self.mode
+        err_p = self.crane.home[:3, 3] - self.pose_cmd[:3, 3]
+        err_r = log_so3(self.crane.home[:3, :3] @ self.pose_cmd[:3, :3].T)
+        dp = float(np.linalg.norm(err_p))
+        dr = float(np.linalg.norm(err_r))
+        if dp < 1e-3 and dr < 1e-3:
+            before = ms.mode
+            ms.mode = Mode.RATE
+            ms.events.append((self.status.t_s, "home reached -> rate"))
+            self._on_mode_change(before)
+            self.xi_des[:] = 0.0
+            return
+        rate = max(ms.rate, 0.2)
+        v = min(s.home_gain_1_s * dp, rate * lim.platform_speed_m_s)
+        w = min(s.home_gain_1_s * dr, rate * lim.platform_angular_speed_rad_s)
+        self.xi_des[:3] = err_p * (v / dp) if dp > 0 else 0.0
+        self.xi_des[3:] = err_r * (w / dr) if dr > 0 else 0.0
 
     def _clearance(self, mode: Mode) -> None:
         if not self.crane.obstacles:

@@ -114,7 +114,22 @@ class WinchProfiles:
     def update_snapped(self, target_position: FloatArray, target_velocity: FloatArray) -> int:
         """:meth:`update` for target speeds already snapped to zero below :data:`SNAP_M_S`
         (the controller's check stage does it in compiled code)."""
-        return self._update(target_position.tolist(), target_velocity.tolist())
+        # (the cycle's path: :meth:`_update` written out in this one frame)
+        inp = self._inp
+        inp.target_position = target_position.tolist()
+        inp.target_velocity = target_velocity.tolist()
+        out = self._out
+        try:
+            res = self._otg.update(inp, out)
+        except RuckigError:
+            res = Result.Error
+        if res is not _WORKING and res is not _FINISHED:
+            return self._time_synchronised(inp, res)
+        _SIX.pack_into(self._pos_bytes, 0, *out.new_position)
+        self._fresh = True
+        self.calculation_us = out.calculation_duration
+        out.pass_to_input(inp)
+        return PROFILE_FINISHED if res is _FINISHED else PROFILE_OK
 
     def _update(self, target_position: list[float], target_velocity: list[float]) -> int:
         inp = self._inp
@@ -125,20 +140,28 @@ class WinchProfiles:
         except RuckigError:
             res = Result.Error
         if res is not _WORKING and res is not _FINISHED:
-            # phase synchronisation can fail on degenerate (near-zero) motions:
-            # fall back to time synchronisation for this cycle
-            inp.synchronization = Synchronization.Time
-            try:
-                res = self._otg.update(inp, self._out)
-            except RuckigError:
-                res = Result.Error
-            finally:
-                inp.synchronization = Synchronization.Phase
-            if res is not _WORKING and res is not _FINISHED:
-                return PROFILE_ERROR
+            return self._time_synchronised(inp, res)
+        return self._accept(res)
+
+    def _time_synchronised(self, inp: InputParameter, res: Result) -> int:
+        """Phase synchronisation can fail on degenerate (near-zero) motions: fall back to
+        time synchronisation for this cycle."""
+        inp.synchronization = Synchronization.Time
+        try:
+            res = self._otg.update(inp, self._out)
+        except RuckigError:
+            res = Result.Error
+        finally:
+            inp.synchronization = Synchronization.Phase
+        if res is not _WORKING and res is not _FINISHED:
+            return PROFILE_ERROR
+        return self._accept(res)
+
+    def _accept(self, res: Result) -> int:
+        """Take the new state: set-points out, ruckig's output becomes its next input."""
         out = self._out
         _SIX.pack_into(self._pos_bytes, 0, *out.new_position)
         self._fresh = True
         self.calculation_us = out.calculation_duration
-        out.pass_to_input(inp)
+        out.pass_to_input(self._inp)
         return PROFILE_FINISHED if res is _FINISHED else PROFILE_OK
