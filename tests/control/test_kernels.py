@@ -157,3 +157,23 @@ def test_gi_row_products_are_the_per_row_sums_bit_for_bit() -> None:
     _row_squares(c, m, n, out)
     ref = np.array([_normal_dot(n + r, n, c, c[r]) for r in range(m)])
     assert np.array_equal(ref.view(np.int64), out.view(np.int64))
+
+
+def test_view2d_is_the_reshaped_slice() -> None:
+    """The compiled 2-D view: the slice's data, C order, writes through, keeps the buffer."""
+    from numba import njit
+
+    from robocrane.control.views import view2d
+
+    @njit(cache=False)
+    def views(buf: np.ndarray, off: int) -> tuple[np.ndarray, np.ndarray]:
+        return view2d(buf, off, 3, 4), buf[off:off + 12].reshape((3, 4))
+
+    buf = np.arange(40.0)
+    got, ref = views(buf, 7)
+    assert got.shape == (3, 4) and got.strides == ref.strides and got.flags.c_contiguous
+    np.testing.assert_array_equal(got, ref)
+    got[2, 1] = -1.0
+    assert buf[7 + 9] == -1.0
+    del buf
+    assert got[0, 0] == 7.0  # the view keeps its buffer alive

@@ -31,6 +31,7 @@ from robocrane.control.qp import (
     finish_qp_step,
     prepare_solve_qp,
 )
+from robocrane.control.views import view2d
 
 N_CHANNELS = 16
 """A/D channels the controller reads."""
@@ -205,7 +206,7 @@ class StatePack:
 
 @njit(cache=True)
 def _m(buf, off, rows, cols):  # pragma: no cover - compiled
-    return buf[off:off + rows * cols].reshape((rows, cols))
+    return view2d(buf, off, rows, cols)
 
 
 @njit(cache=True)

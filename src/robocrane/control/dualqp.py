@@ -32,6 +32,8 @@ import math
 
 from numba import njit
 
+from robocrane.control.views import view2d
+
 INF_BOUND = 1e19
 """Bounds at or beyond ± this are treated as absent (the solvers pass ±1e20)."""
 
@@ -155,10 +157,10 @@ def gi_solve(h, g, c, lower, upper, x, ws, iws, settings):  # pragma: no cover -
     tol = settings[0]
     iter_limit = int(settings[1])
     dep_tol = settings[2]
-    lmat = ws[0:nn].reshape((n, n))
-    q = ws[nn:2 * nn].reshape((n, n))
-    rmat = ws[2 * nn:3 * nn].reshape((n, n))
-    wcols = ws[3 * nn:4 * nn].reshape((n, n))
+    lmat = view2d(ws, 0, n, n)
+    q = view2d(ws, nn, n, n)
+    rmat = view2d(ws, 2 * nn, n, n)
+    wcols = view2d(ws, 3 * nn, n, n)
     o = 4 * nn
     u = ws[o:o + n]
     o += n

@@ -17,6 +17,7 @@ import numpy as np
 from numba import njit
 
 from robocrane._kernels import _apply_step, solve6, structure_into
+from robocrane.control.views import view2d
 
 STATE_OK = 0
 STATE_SINGULAR = 1
@@ -211,8 +212,8 @@ def tension_state(pose, a, b, gravity, masses, coms, extra, w_mat, lengths, tens
     """
     wext = ws[0:6]
     rhs = ws[6:12]
-    work = ws[18:60].reshape((6, 7))
-    kmat = ws[60:96].reshape((6, 6))
+    work = view2d(ws, 18, 6, 7)
+    kmat = view2d(ws, 60, 6, 6)
     piv = ws[96:102]
     structure_into(pose, a, b, w_mat, lengths)
     gravity_into(pose, gravity, masses, coms, wext)
@@ -262,11 +263,11 @@ def check_step(pose, xi, dt, a, b, gravity, masses, coms, extra, t_min, t_max, p
         The fraction of the step taken (1, 1/2, … or 0 when even the smallest
         step fails; then ``out_pose`` is ``pose`` itself).
     """
-    w_mat = ws[0:36].reshape((6, 6))
+    w_mat = view2d(ws, 0, 6, 6)
     lengths = ws[36:42]
     wext = ws[42:48]
     rhs = ws[48:54]
-    work = ws[54:96].reshape((6, 7))
+    work = view2d(ws, 54, 6, 7)
     dist_now = ws[96:102]
     for i in range(6):
         bx = b[i, 0]
