@@ -108,11 +108,6 @@ _OFF, _FORCE, _STIFFNESS, _HOME, _STOPPED, _FAULT = (
     Mode.OFF, Mode.FORCE, Mode.STIFFNESS, Mode.HOME, Mode.STOPPED, Mode.FAULT)
 _SENSE_OK = kernels.SENSE_OK
 _sense_stage = cycle.sense_stage
-_estimate_stage = cycle.estimate_stage
-_twist_stage = cycle.twist_stage
-_qp_stage = cycle.qp_stage
-_check_stage = cycle.check_stage
-_output_stage = cycle.output_stage
 # offsets of the scalars the cycle reads from (or writes to) the packed float buffer
 _F_SENSE_OUT = cycle.F_OFFSETS["sense_out"]
 _F_FK_INFO = cycle.F_OFFSETS["fk_info"]
@@ -305,6 +300,15 @@ class Controller:
         # (Python floats in and out, without numpy's scalar machinery)
         self._timings = self.status.timings_s.data.cast("B").cast("d")
         self._fview = pk.fbuf.data.cast("B").cast("d")
+        # the stages that take only the controller's own arguments are called through
+        # their compiled entry points (see cycle.entry_point); the sense stage takes
+        # the devices' arrays and keeps numba's dispatch
+        fb, ib = pk.fbuf, pk.ibuf
+        self._estimate_stage = cycle.entry_point(cycle.estimate_stage, fb, ib)
+        self._twist_stage = cycle.entry_point(cycle.twist_stage, fb, 0.0, 0)
+        self._qp_stage = cycle.entry_point(cycle.qp_stage, fb, ib, 0, False)
+        self._check_stage = cycle.entry_point(cycle.check_stage, fb, ib, False)
+        self._output_stage = cycle.entry_point(cycle.output_stage, fb, ib)
         self._started = False
 
     # -- construction ------------------------------------------------------------
@@ -472,7 +476,7 @@ class Controller:
         tm[0] = t1 - t0
         # 2. estimate
         # (the guess moves to the estimate when it converged or its residual is small)
-        accepted = _estimate_stage(fb, ib)
+        accepted = self._estimate_stage(fb, ib)
         st.fk_iterations = int(fv[_F_FK_INFO + 1])
         st.fk_residual_m = resid = fv[_F_FK_INFO + 2]
         if not accepted:
@@ -509,7 +513,7 @@ class Controller:
         s = self.settings
         fv[_F_QP_PARAMS + P_CLEARANCE] = s.force_clearance_m if mode == _FORCE else s.clearance_m
         if self._gi is not None:
-            ok = _qp_stage(fb, ib, self.n_clear, self.use_cells) == QP_OK
+            ok = self._qp_stage(fb, ib, self.n_clear, self.use_cells) == QP_OK
             if self.qp_log is not None:  # recording for the solver comparison (off by default)
                 q = self.qp
                 self.qp_log.append((q.h.copy(), q.g.copy(), q.c.copy(), q.lower.copy(),
@@ -520,7 +524,7 @@ class Controller:
         t4 = clock()
         tm[3] = t4 - t3
         # 5. exact check of the next commanded pose
-        _check_stage(fb, ib, ok)
+        self._check_stage(fb, ib, ok)
         st.step_fraction = frac = fv[_F_STEP_INFO]
         if frac > 0.0:
             st.min_margin_n = fv[_F_STEP_INFO + 1]
@@ -541,7 +545,7 @@ class Controller:
         # 7. output
         if s.output == "position":
             # the boards' own trapezoid limits sit above the profile's so they follow it
-            _output_stage(fb, ib)  # the profile's set-points (the pack's view) -> counts
+            self._output_stage(fb, ib)  # the profile's set-points (the pack's view) -> counts
             drives.command_position(self.setpoint_counts, self.board_v_counts,
                                     self.board_a_counts)
         else:
@@ -609,7 +613,7 @@ class Controller:
         if (frame == FRAME_TOOL or frame == FRAME_BASE_ALIGNED) and ms.tool:
             self.tool_pose[:] = self.crane.tools[ms.tool]
         # operator_twist on the pack (axes, pose_cmd, tool_pose -> xi_des)
-        _twist_stage(self.pack.fbuf, ms.rate, frame)
+        self._twist_stage(self.pack.fbuf, ms.rate, frame)
         if mode == _FORCE:
             # admittance along platform Z: the operator keeps the other five axes
             s = self.settings

@@ -14,8 +14,11 @@ its arguments out of them by fixed offsets before calling the kernels of
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 import numpy as np
-from numba import njit
+from numba import njit, typeof
 from numpy.typing import ArrayLike, NDArray
 
 from robocrane._kernels import FK_WORKSPACE, fk_newton
@@ -176,6 +179,18 @@ _SP_COUNTS = I_OFFSETS["setpoint_counts"]
 (SC_T_MIN, SC_T_MAX, SC_D_MIN, SC_PLANE_D, SC_FK_TOL, SC_FK_MAX_RES, SC_V_PLAT,
  SC_W_PLAT) = range(len(SCALARS))
 IS_BITS, IS_N_CELLS, IS_MAX_HALVINGS, IS_FK_MAX_IT = range(len(ISCALARS))
+
+
+def entry_point(dispatcher: Any, *args: Any) -> Callable[..., Any]:
+    """The compiled entry point of ``dispatcher`` for the types of ``args`` (loaded from
+    numba's cache or compiled now).
+
+    Calling it skips numba's per-call type dispatch (~0.3 µs on the target machine),
+    but it converts its arguments to exactly those types without checking them: only
+    for calls whose arguments always have them (the pack's two buffers, Python
+    scalars); arrays of another dtype or layout would be misread.
+    """
+    return dispatcher.compile(tuple(typeof(a) for a in args))
 
 
 class StatePack:

@@ -65,6 +65,7 @@ class WinchProfiles:
         # ruckig hands its outputs over as lists: packing them straight into the arrays'
         # bytes is several times cheaper than numpy's conversion of a list
         self._pos_bytes = memoryview(self.position.data).cast("B")
+        self._pos_view = self._pos_bytes.cast("d")
         self._vel_bytes = memoryview(self._velocity.data).cast("B")
         self._acc_bytes = memoryview(self._acceleration.data).cast("B")
         # velocity and acceleration are copied out of ruckig only when asked for (the
@@ -125,7 +126,9 @@ class WinchProfiles:
             res = Result.Error
         if res is not _WORKING and res is not _FINISHED:
             return self._time_synchronised(inp, res)
-        _SIX.pack_into(self._pos_bytes, 0, *out.new_position)
+        # (six subscript stores: about half of struct.pack_into's cost in the cycle)
+        pv = self._pos_view
+        pv[0], pv[1], pv[2], pv[3], pv[4], pv[5] = out.new_position
         self._fresh = True
         self.calculation_us = out.calculation_duration
         out.pass_to_input(inp)
