@@ -107,7 +107,11 @@ def compare_solvers(qps: list[Any]) -> list[dict[str, Any]]:
 
 def run(quick: bool = False) -> list[dict[str, Any]]:
     seconds = 1.5 if quick else 3.0
-    tr, qps = _run(seconds, DEFAULT_SOLVER, record=True)
+    # the timed run records nothing: copying the five QP arrays every cycle (for the solver
+    # comparison) is not part of the cycle; the seeded simulation repeats the same QPs in
+    # a second, recording run
+    tr, _ = _run(seconds, DEFAULT_SOLVER)
+    _, qps = _run(seconds, DEFAULT_SOLVER, record=True)
     base, _ = _run(seconds, RebuildSolver("osqp"))
     rows = []
     steady = tr.t > 0.1
