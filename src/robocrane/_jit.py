@@ -10,6 +10,13 @@ simulated crane's board step those pairs cost ten times the arithmetic
 allocate at all — ``np.empty`` in one is a compile error — which is what the
 control cycle and the plant's inner loop promise anyway. Kernels that
 allocate (set-up, Python-facing wrappers) use plain ``njit``.
+
+Two consequences of compiling without the runtime: a kernel cannot return an
+array it made (a view of an argument included), so helpers that hand out views
+are ``inline="always"``; and numba compiles a kernel's callees with its flags,
+so everything a kernel calls must be allocation-free too. The control cycle's
+kernels keep Python's error model (a division by zero raises, and the cycle
+latches it as a fault); the plant's use NumPy's.
 """
 
 from __future__ import annotations

@@ -17,6 +17,8 @@ import math
 import numpy as np
 from numba import njit
 
+from robocrane._jit import kernel
+
 FK_OK = 0
 FK_MAX_ITER = 1
 FK_SINGULAR = 2
@@ -24,7 +26,7 @@ FK_NOT_FINITE = 3
 FK_WORKSPACE = 238
 
 
-@njit(cache=True, fastmath=False)
+@kernel(error_model="python", fastmath=False)
 def lengths_batch(poses, a, b, out):  # pragma: no cover - compiled
     """Cable lengths for ``poses (N,4,4)`` into ``out (N,6)`` [m]."""
     n = poses.shape[0]
@@ -51,7 +53,7 @@ def lengths_batch(poses, a, b, out):  # pragma: no cover - compiled
             out[k, i] = math.sqrt(lx * lx + ly * ly + lz * lz)
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def structure_into(pose, a, b, w, lengths):  # pragma: no cover - compiled
     """Fill ``w (6,6)`` with W at ``pose`` and ``lengths (6,)``; return min length."""
     lmin = np.inf
@@ -82,7 +84,7 @@ def structure_into(pose, a, b, w, lengths):  # pragma: no cover - compiled
     return lmin
 
 
-@njit(cache=True)
+@njit(cache=True)  # (allocates: not for the cycle)
 def structure_batch(poses, a, b, out):  # pragma: no cover - compiled
     """W for each pose of ``poses (N,4,4)`` into ``out (N,6,6)``."""
     lengths = np.empty(6)
@@ -90,7 +92,7 @@ def structure_batch(poses, a, b, out):  # pragma: no cover - compiled
         structure_into(poses[k], a, b, out[k], lengths)
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def solve6(m, rhs, x, work):  # pragma: no cover - compiled
     """Solve ``m·x = rhs`` (6×6) by Gaussian elimination with partial pivoting.
 
@@ -136,7 +138,7 @@ def solve6(m, rhs, x, work):  # pragma: no cover - compiled
     return True
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def _residual(pose, a, b, target, w, lengths, res):  # pragma: no cover - compiled
     structure_into(pose, a, b, w, lengths)
     worst = 0.0
@@ -152,7 +154,7 @@ def _residual(pose, a, b, target, w, lengths, res):  # pragma: no cover - compil
     return worst, sq
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def _apply_step(pose, step, alpha, out):  # pragma: no cover - compiled
     """``out = (p + α·v, exp(α·[ω])·R)`` for ``step = (v, ω)``."""
     wx = alpha * step[3]
@@ -192,7 +194,7 @@ def _apply_step(pose, step, alpha, out):  # pragma: no cover - compiled
     out[3, 3] = 1.0
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def fk_newton(a, b, target, guess, tol, max_iter, pose, info, ws):  # pragma: no cover - compiled
     """Damped Newton forward kinematics on SE3.
 
@@ -296,7 +298,7 @@ def fk_newton(a, b, target, guess, tol, max_iter, pose, info, ws):  # pragma: no
     info[2] = worst
 
 
-@njit(cache=True)
+@njit(cache=True)  # (allocates: not for the cycle)
 def geometric_stiffness_into(pose, a, b, t, out):  # pragma: no cover - compiled
     """Geometric stiffness of the cables at fixed tensions ``t`` into ``out (6,6)``.
 

@@ -17,8 +17,7 @@ limits, then expressed as the twist ``ξ = (v, ω)`` of the platform origin in
 
 from __future__ import annotations
 
-import numpy as np
-from numba import njit
+from robocrane._jit import kernel
 
 FRAME_BASE = 0
 FRAME_PLATFORM = 1
@@ -27,7 +26,17 @@ FRAME_BASE_ALIGNED = 3
 FRAME_NAMES = ("base", "platform", "tool", "base-aligned")
 
 
-@njit(cache=True)
+@kernel(error_model="python", inline="always")
+def _tool_rot_dot(pose, tool, i, x0, x1, x2):  # pragma: no cover - compiled
+    """Row ``i`` of ``R_BX = R·R_X`` (pose's rotation times the tool's) dotted with ``x``."""
+    acc = 0.0
+    acc += (pose[i, 0] * tool[0, 0] + pose[i, 1] * tool[1, 0] + pose[i, 2] * tool[2, 0]) * x0
+    acc += (pose[i, 0] * tool[0, 1] + pose[i, 1] * tool[1, 1] + pose[i, 2] * tool[2, 1]) * x1
+    acc += (pose[i, 0] * tool[0, 2] + pose[i, 1] * tool[1, 2] + pose[i, 2] * tool[2, 2]) * x2
+    return acc
+
+
+@kernel(error_model="python")
 def operator_twist(axes, rate, v_max, w_max, frame, pose, tool, out):  # pragma: no cover
     """Fill ``out (6,)`` with the base-frame twist for operator ``axes`` (module docstring).
 
@@ -39,53 +48,46 @@ def operator_twist(axes, rate, v_max, w_max, frame, pose, tool, out):  # pragma:
         pose: (4, 4) current commanded pose T_BP.
         tool: (4, 4) tool frame X = T_PX (ignored for base/platform).
     """
-    ud = np.empty(3)
-    wd = np.empty(3)
-    for i in range(3):
-        a = min(1.0, max(-1.0, axes[i]))
-        b = min(1.0, max(-1.0, axes[3 + i]))
-        ud[i] = a * rate * v_max
-        wd[i] = b * rate * w_max
+    # (scalars, not arrays: the cycle's kernels allocate nothing)
+    ud0 = min(1.0, max(-1.0, axes[0])) * rate * v_max
+    ud1 = min(1.0, max(-1.0, axes[1])) * rate * v_max
+    ud2 = min(1.0, max(-1.0, axes[2])) * rate * v_max
+    wd0 = min(1.0, max(-1.0, axes[3])) * rate * w_max
+    wd1 = min(1.0, max(-1.0, axes[4])) * rate * w_max
+    wd2 = min(1.0, max(-1.0, axes[5])) * rate * w_max
     if frame == FRAME_BASE:
         px = pose[0, 3]
         py = pose[1, 3]
         pz = pose[2, 3]
-        out[3] = wd[0]
-        out[4] = wd[1]
-        out[5] = wd[2]
-        out[0] = ud[0] + wd[1] * pz - wd[2] * py
-        out[1] = ud[1] + wd[2] * px - wd[0] * pz
-        out[2] = ud[2] + wd[0] * py - wd[1] * px
+        out[3] = wd0
+        out[4] = wd1
+        out[5] = wd2
+        out[0] = ud0 + wd1 * pz - wd2 * py
+        out[1] = ud1 + wd2 * px - wd0 * pz
+        out[2] = ud2 + wd0 * py - wd1 * px
         return
     if frame == FRAME_PLATFORM:
         for i in range(3):
-            out[i] = pose[i, 0] * ud[0] + pose[i, 1] * ud[1] + pose[i, 2] * ud[2]
-            out[3 + i] = pose[i, 0] * wd[0] + pose[i, 1] * wd[1] + pose[i, 2] * wd[2]
+            out[i] = pose[i, 0] * ud0 + pose[i, 1] * ud1 + pose[i, 2] * ud2
+            out[3 + i] = pose[i, 0] * wd0 + pose[i, 1] * wd1 + pose[i, 2] * wd2
         return
     # tool point offset in base coordinates: R·x
-    rxv = np.empty(3)
-    for i in range(3):
-        rxv[i] = pose[i, 0] * tool[0, 3] + pose[i, 1] * tool[1, 3] + pose[i, 2] * tool[2, 3]
-    vq = np.empty(3)
-    w = np.empty(3)
-    if frame == FRAME_TOOL:
-        # R_BX = R·R_X
-        for i in range(3):
-            acc_v = 0.0
-            acc_w = 0.0
-            for j in range(3):
-                rbx = pose[i, 0] * tool[0, j] + pose[i, 1] * tool[1, j] + pose[i, 2] * tool[2, j]
-                acc_v += rbx * ud[j]
-                acc_w += rbx * wd[j]
-            vq[i] = acc_v
-            w[i] = acc_w
+    rx0 = pose[0, 0] * tool[0, 3] + pose[0, 1] * tool[1, 3] + pose[0, 2] * tool[2, 3]
+    rx1 = pose[1, 0] * tool[0, 3] + pose[1, 1] * tool[1, 3] + pose[1, 2] * tool[2, 3]
+    rx2 = pose[2, 0] * tool[0, 3] + pose[2, 1] * tool[1, 3] + pose[2, 2] * tool[2, 3]
+    if frame == FRAME_TOOL:  # the operator's axes are the tool's: rotate by R_BX = R·R_X
+        vq0 = _tool_rot_dot(pose, tool, 0, ud0, ud1, ud2)
+        vq1 = _tool_rot_dot(pose, tool, 1, ud0, ud1, ud2)
+        vq2 = _tool_rot_dot(pose, tool, 2, ud0, ud1, ud2)
+        w0 = _tool_rot_dot(pose, tool, 0, wd0, wd1, wd2)
+        w1 = _tool_rot_dot(pose, tool, 1, wd0, wd1, wd2)
+        w2 = _tool_rot_dot(pose, tool, 2, wd0, wd1, wd2)
     else:
-        for i in range(3):
-            vq[i] = ud[i]
-            w[i] = wd[i]
-    out[3] = w[0]
-    out[4] = w[1]
-    out[5] = w[2]
-    out[0] = vq[0] - (w[1] * rxv[2] - w[2] * rxv[1])
-    out[1] = vq[1] - (w[2] * rxv[0] - w[0] * rxv[2])
-    out[2] = vq[2] - (w[0] * rxv[1] - w[1] * rxv[0])
+        vq0, vq1, vq2 = ud0, ud1, ud2
+        w0, w1, w2 = wd0, wd1, wd2
+    out[3] = w0
+    out[4] = w1
+    out[5] = w2
+    out[0] = vq0 - (w1 * rx2 - w2 * rx1)
+    out[1] = vq1 - (w2 * rx0 - w0 * rx2)
+    out[2] = vq2 - (w0 * rx1 - w1 * rx0)

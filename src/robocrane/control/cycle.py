@@ -18,9 +18,10 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from numba import njit, typeof
+from numba import typeof
 from numpy.typing import ArrayLike, NDArray
 
+from robocrane._jit import kernel
 from robocrane._kernels import FK_WORKSPACE, fk_newton
 from robocrane.control.commands import operator_twist
 from robocrane.control.dualqp import workspace_sizes
@@ -219,12 +220,12 @@ class StatePack:
         return v
 
 
-@njit(cache=True)
+@kernel(error_model="python", inline="always")
 def _m(buf, off, rows, cols):  # pragma: no cover - compiled
     return view2d(buf, off, rows, cols)
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def sense_stage(fb, ib, fault_flags, axes_in):  # pragma: no cover - compiled
     """:func:`~robocrane.control.kernels.sense` on the packed state."""
     nc = ib[_ISC + IS_N_CELLS]
@@ -237,7 +238,7 @@ def sense_stage(fb, ib, fault_flags, axes_in):  # pragma: no cover - compiled
                  fb[_SENSE_OUT:_SENSE_OUT + 3])
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def estimate_stage(fb, ib):  # pragma: no cover - compiled
     """Forward kinematics from the measured lengths, warm-started from ``pose_guess``,
     into ``pose_est`` (``fk_info``: status, iterations, residual). When it converged
@@ -256,7 +257,7 @@ def estimate_stage(fb, ib):  # pragma: no cover - compiled
     return False
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def twist_stage(fb, rate, frame):  # pragma: no cover - compiled
     """:func:`~robocrane.control.commands.operator_twist` of the packed axes at the
     commanded pose into ``xi_des``."""
@@ -264,7 +265,7 @@ def twist_stage(fb, rate, frame):  # pragma: no cover - compiled
                    _m(fb, _POSE_CMD, 4, 4), _m(fb, _TOOL_POSE, 4, 4), fb[_XI_DES:_XI_DES + 6])
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def qp_stage(fb, ib, n_clear, use_cells):  # pragma: no cover - compiled
     """:func:`~robocrane.control.qp.prepare_solve_qp` (with the ``gi`` solver's
     workspaces) on the packed state."""
@@ -283,7 +284,7 @@ def qp_stage(fb, ib, n_clear, use_cells):  # pragma: no cover - compiled
         fb[_GI_SCRATCH:_GI_SCRATCH + _NV], fb[_XI:_XI + 6])
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def check_stage(fb, ib, qp_ok):  # pragma: no cover - compiled
     """:func:`~robocrane.control.qp.finish_qp_step` on the packed state, then the
     commanded cable speeds snapped as :meth:`WinchProfiles.update` does, into
@@ -304,7 +305,7 @@ def check_stage(fb, ib, qp_ok):  # pragma: no cover - compiled
         fb[_LS_TARGET + i] = 0.0 if abs(v) < SNAP_M_S else v
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def output_stage(fb, ib):  # pragma: no cover - compiled
     """The profile's position set-points → raw counter values (``setpoint_counts``)."""
     setpoint_counts(fb[_SP_POS:_SP_POS + 6], fb[_HOME:_HOME + 6], fb[_CPM:_CPM + 6],

@@ -30,8 +30,7 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
-
+from robocrane._jit import kernel
 from robocrane.control.views import view2d
 
 INF_BOUND = 1e19
@@ -51,7 +50,7 @@ def workspace_sizes(n: int, m: int) -> tuple[int, int]:
     return 4 * n * n + 8 * n + 2 * m, n + 2
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def _normal_dot(j, n, c, x):  # pragma: no cover - compiled
     """``a_j · x`` for stacked constraint ``j`` (a variable bound or a row of C)."""
     if j < n:
@@ -63,7 +62,7 @@ def _normal_dot(j, n, c, x):  # pragma: no cover - compiled
     return s
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def _row_dots(c, y, m, n, out):  # pragma: no cover - compiled
     """``out[r] = c[r]·y`` for the ``m`` rows of ``c``, each summed from 0.0 in column
     order exactly as :func:`_normal_dot` does; the rows are accumulated side by side
@@ -76,7 +75,7 @@ def _row_dots(c, y, m, n, out):  # pragma: no cover - compiled
             out[r] += c[r, k] * yk
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def _row_squares(c, m, n, out):  # pragma: no cover - compiled
     """``out[r] = c[r]·c[r]``, summed like :func:`_row_dots`."""
     for r in range(m):
@@ -86,7 +85,7 @@ def _row_squares(c, m, n, out):  # pragma: no cover - compiled
             out[r] += c[r, k] * c[r, k]
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def _forward(lmat, j, n, c, side, out):  # pragma: no cover - compiled
     """``out = L⁻¹ (side·a_j)`` (forward substitution)."""
     for i in range(n):
@@ -99,7 +98,7 @@ def _forward(lmat, j, n, c, side, out):  # pragma: no cover - compiled
         out[i] = v / lmat[i, i]
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def _backward(lmat, v, n, out):  # pragma: no cover - compiled
     """``out = L⁻ᵀ v`` (back substitution)."""
     for i in range(n - 1, -1, -1):
@@ -109,7 +108,7 @@ def _backward(lmat, v, n, out):  # pragma: no cover - compiled
         out[i] = s / lmat[i, i]
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def _qr(wcols, k, n, q, rmat):  # pragma: no cover - compiled
     """Q R of the first ``k`` columns of ``wcols`` (modified Gram–Schmidt, reorthogonalised)."""
     for j in range(k):
@@ -135,7 +134,7 @@ def _qr(wcols, k, n, q, rmat):  # pragma: no cover - compiled
                 q[i, j] /= nrm
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def gi_solve(h, g, c, lower, upper, x, ws, iws, settings):  # pragma: no cover - compiled
     """Solve the QP of the module docstring; the solution lands in ``x``.
 

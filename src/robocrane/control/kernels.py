@@ -14,8 +14,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from robocrane._jit import kernel
 from robocrane._kernels import _apply_step, solve6, structure_into
 from robocrane.control.views import view2d
 
@@ -23,7 +23,7 @@ STATE_OK = 0
 STATE_SINGULAR = 1
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def gravity_into(pose, gravity, masses, coms, w):  # pragma: no cover - compiled
     """Gravity wrench of the loads about the platform origin in {B} into ``w (6,)``."""
     for i in range(6):
@@ -44,7 +44,7 @@ def gravity_into(pose, gravity, masses, coms, w):  # pragma: no cover - compiled
         w[5] += cx * fy - cy * fx
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def lu6(m, work, piv):  # pragma: no cover - compiled
     """Factor ``m`` (6×6) once for :func:`lu6_solve`: the elimination of
     :func:`robocrane._kernels.solve6` (same pivots, same singularity test), with each
@@ -91,7 +91,7 @@ def lu6(m, work, piv):  # pragma: no cover - compiled
     return True
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def lu6_solve(work, piv, y, x):  # pragma: no cover - compiled
     """``x`` solving ``m·x = y`` from :func:`lu6`'s factorisation; ``y (6,)`` is overwritten."""
     for c in range(6):
@@ -112,7 +112,7 @@ def lu6_solve(work, piv, y, x):  # pragma: no cover - compiled
         x[i] = s / work[i, i]
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def lu6_solve_columns(work, piv, y):  # pragma: no cover - compiled
     """:func:`lu6_solve` for the six columns of ``y (6, 6)`` at once, in place (each
     column sees the same operations in the same order; interleaving them only lets
@@ -138,13 +138,13 @@ def lu6_solve_columns(work, piv, y):  # pragma: no cover - compiled
             y[i, j] = s / d
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def _dot3(a0, a1, a2, b0, b1, b2):  # pragma: no cover - compiled
     """``a·b`` summed as the library's 3×3 loops do (from 0.0, in index order)."""
     return ((0.0 + a0 * b0) + a1 * b1) + a2 * b2
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def geometric_stiffness(pose, a, b, t, out):  # pragma: no cover - compiled
     """:func:`robocrane._kernels.geometric_stiffness_into` with its 3×3 temporaries in
     registers instead of four arrays allocated per call: the same arithmetic in the
@@ -201,7 +201,7 @@ def geometric_stiffness(pose, a, b, t, out):  # pragma: no cover - compiled
                 out[3 + i, 3 + j] -= s * rpr + tc * urx
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def tension_state(pose, a, b, gravity, masses, coms, extra, w_mat, lengths, tens, jac,
                   ws):  # pragma: no cover - compiled
     """Fill W, lengths, static tensions and ``J_t``; ``extra (6,)`` is an added wrench.
@@ -249,7 +249,7 @@ def tension_state(pose, a, b, gravity, masses, coms, extra, w_mat, lengths, tens
     return STATE_OK
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def check_step(pose, xi, dt, a, b, gravity, masses, coms, extra, t_min, t_max, plane_n,
                plane_d, d_min, max_halvings, out_pose, out_t, ws):  # pragma: no cover
     """Exact feasibility of ``pose ⊕ ξ·dt``; halve the step until feasible.
@@ -314,7 +314,7 @@ def check_step(pose, xi, dt, a, b, gravity, masses, coms, extra, t_min, t_max, p
     return 0.0
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def unwrap_lengths(raw, last_raw, total, bits, cpm, home_lengths, lengths, lengths_prev,
                    lspeed, dt):  # pragma: no cover - compiled
     """Encoder stage: raw wrapping counters → continuous counts → lengths and speeds.
@@ -357,7 +357,7 @@ SENSE_PARAMS = ("dt", "encoder_jump_m", "force_range_n", "fs_channel", "fs_offse
                 "has_analog", "stopping_fault_mask")
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def sense(raw, last_raw, total, bits, cpm, home_lengths, lengths, lengths_prev, lspeed,
           volts, cells, t_meas, fault_flags, axes_in, axes, params,
           out):  # pragma: no cover - compiled
@@ -406,7 +406,7 @@ def sense(raw, last_raw, total, bits, cpm, home_lengths, lengths, lengths_prev, 
     return SENSE_OK
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def setpoint_counts(lengths, home_lengths, cpm, bits, out):  # pragma: no cover - compiled
     """Cable-length set-points → raw counter values (rounded, wrapped to ``bits``)."""
     mask = (1 << bits) - 1 if bits < 64 else -1
@@ -415,7 +415,7 @@ def setpoint_counts(lengths, home_lengths, cpm, bits, out):  # pragma: no cover 
         out[i] = c & mask if bits < 64 else c
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def tension_margin(tensions, t_min, t_max):  # pragma: no cover - compiled
     """(smallest margin inside [t_min, t_max] [N], its cable)."""
     best = math.inf
@@ -428,7 +428,7 @@ def tension_margin(tensions, t_min, t_max):  # pragma: no cover - compiled
     return best, k
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def active_mask(c, lower, upper, x, inf, tol, group_rows, clearance_row):  # pragma: no cover
     """Bit mask of constraint groups active at ``x`` (group = row // group_rows;
     rows from ``clearance_row`` on form one group)."""
@@ -447,7 +447,7 @@ def active_mask(c, lower, upper, x, inf, tol, group_rows, clearance_row):  # pra
     return mask
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def plane_rows(pose, b, plane_n, plane_d, attach_r, dist):  # pragma: no cover - compiled
     """``attach_r = R·b_i`` and each attachment point's distance below the upper plane."""
     for i in range(6):
@@ -459,7 +459,7 @@ def plane_rows(pose, b, plane_n, plane_d, attach_r, dist):  # pragma: no cover -
         dist[i] = s - plane_d
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def analog_sense(volts, force_channel, offset_v, scale_v_per_m, stiffness_n_m, cells,
                  cell_offset_v, cell_scale_v_per_n, t_meas):  # pragma: no cover - compiled
     """A/D stage: the contact force [N] (``force_channel < 0``: none) and the load-cell
@@ -472,7 +472,7 @@ def analog_sense(volts, force_channel, offset_v, scale_v_per_m, stiffness_n_m, c
     return fz
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def crane_box_gap(pose, a, b, reach, obs_lo, obs_hi):  # pragma: no cover - compiled
     """Smallest distance between the crane's bounding box (exit points, attachment
     points, the platform body within ``reach`` of its origin) and any obstacle box [m]."""
@@ -504,7 +504,7 @@ def crane_box_gap(pose, a, b, reach, obs_lo, obs_hi):  # pragma: no cover - comp
     return best
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def broad_phase(pose, exits, attach_local, fixed_local, fixed_radius, cable_frac, obs_pos,
                 obs_rot, obs_half, body_gap):  # pragma: no cover - compiled
     """Bounding-sphere gaps between each body and each obstacle's box into ``body_gap``.
@@ -564,7 +564,7 @@ def broad_phase(pose, exits, attach_local, fixed_local, fixed_radius, cable_frac
     return best
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def finish_step(pose_cmd, xi, dt, a, b, gravity, masses, coms, extra, t_min, t_max, plane_n,
                 plane_d, d_min, max_halvings, pose_next, tensions_next, ws, w_mat, lspeed_cmd,
                 lspeed_prev, xi_prev, lengths_next, info):  # pragma: no cover - compiled

@@ -41,9 +41,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
 
+from robocrane._jit import kernel
 from robocrane.control.dualqp import GI_OK, gi_solve
 from robocrane.control.kernels import (
     STATE_OK,
@@ -100,7 +100,7 @@ PARAMS = ("smoothness", "slack", "regularisation", "damper_gain", "dt", "t_lo", 
 P_CLEARANCE = 10
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def fill_qp(h, g, c, l, u, lb, ub,  # outputs  # pragma: no cover - compiled
             w_mat, t_lo_est, t_hi_est, j_t, attach_r, plane_n, plane_d, xi_des, xi_prev,
             lspeed_prev, clear_grad, clear_d, n_clear, weights, params):
@@ -242,7 +242,7 @@ class TwistQP:
         return int(active_mask(self.c, self.l, self.u, self.x, INF, tol, 6, ROW_CLEARANCE))
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def prepare_qp(pose, a, b, gravity, masses, coms, extra, w_mat, lengths, tensions, j_t,
                ws_state, plane_n, plane_d, attach_r, plane_dist, t_meas, use_cells, t_lo_est,
                t_hi_est, h, g, c, l, u, lb, ub, xi_des, xi_prev, lspeed_prev, clear_grad,
@@ -274,7 +274,7 @@ QP_SINGULAR = 1
 QP_FAILED = 2
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def prepare_solve_qp(pose, a, b, gravity, masses, coms, extra, w_mat, lengths, tensions, j_t,
                      ws_state, plane_n, plane_d, attach_r, plane_dist, t_meas, use_cells,
                      t_lo_est, t_hi_est, h, g, c, lower, upper, xi_des, xi_prev, lspeed_prev,
@@ -310,7 +310,7 @@ def prepare_solve_qp(pose, a, b, gravity, masses, coms, extra, w_mat, lengths, t
     return QP_OK
 
 
-@njit(cache=True)
+@kernel(error_model="python")
 def finish_qp_step(pose_cmd, xi, dt, a, b, gravity, masses, coms, extra, t_min, t_max, plane_n,
                    plane_d, d_min, max_halvings, pose_next, tensions_next, ws, w_mat,
                    lspeed_cmd, lspeed_prev, xi_prev, lengths_next, info, c, lower, upper, x,
