@@ -12,19 +12,27 @@ from __future__ import annotations
 import tracemalloc
 
 import numpy as np
+import pytest
 
+from robocrane.control import kernels
 from robocrane.control.controller import Controller
 from robocrane.control.simulate import simulate
+from robocrane.poses import pose_from_xyzrpy
 
 TRANSIENT_BUDGET_B = 1536
 """Peak transient allocation allowed in one cycle [bytes] (measured: ~0.9 KiB; two
 extra 6×6 arrays in the cycle exceed it)."""
 
 
-def test_cycle_allocates_little_and_retains_nothing() -> None:
+@pytest.mark.parametrize("near_obstacle", [False, True])
+def test_cycle_allocates_little_and_retains_nothing(near_obstacle: bool) -> None:
+    """In open space, and above the work table, where the obstacle distances are
+    predicted from their gradients between exact evaluations."""
     held: dict[str, Controller] = {}
-    script = [(0.0, "button", "servo"), (0.05, "input", [0.6, 0.2, 0.0, 0.0, 0.0, 0.3])]
-    simulate("nist-large", script, duration_s=0.3, payload_mass=200.0,
+    axes = [0.3, -0.2, 0.0, 0.0, 0.0, 0.2] if near_obstacle else [0.6, 0.2, 0.0, 0.0, 0.0, 0.3]
+    script = [(0.0, "button", "servo"), (0.05, "input", axes)]
+    start = pose_from_xyzrpy(0.6, -0.3, 4.55) if near_obstacle else None
+    simulate("nist-large", script, duration_s=0.3, payload_mass=200.0, start_pose=start,
              on_controller=lambda c: held.setdefault("ctl", c))
     ctl = held["ctl"]
     clock = ctl.devices.clock
@@ -51,7 +59,19 @@ def test_cycle_allocates_little_and_retains_nothing() -> None:
         tracemalloc.stop()
     assert not ctl.status.fault and ctl.status.qp_ok
     assert np.linalg.norm(ctl.pose_est[:3, 3] - moving_from) > 0.01  # it was moving
+    assert (ctl.n_clear > 0) == near_obstacle
     # the peak includes the simulated devices' reads and writes (physics runs in
     # sleep_until, outside the measurement)
     assert np.median(peaks) < TRANSIENT_BUDGET_B, np.median(peaks)
     assert retained < 16 * 1024, retained  # 1000 cycles keep nothing
+
+
+def test_clearance_prediction_moves_the_distances_along_their_gradients() -> None:
+    rng = np.random.default_rng(3)
+    grad = rng.normal(size=(12, 6))
+    dist = rng.uniform(0.1, 1.0, 12)
+    xi = rng.normal(size=6)
+    want = dist.copy()
+    want[:7] += 0.001 * (grad[:7] @ xi)
+    kernels.predict_clearance(grad, dist, xi, 7, 0.001)
+    np.testing.assert_allclose(dist, want, rtol=0, atol=1e-15)

@@ -654,7 +654,7 @@ class Controller:
             self.n_clear = self.clearance.close_pairs(self.pose_cmd, self.clear_grad, self.clear_d)
         elif self.n_clear:
             # predict the distances from their gradients along the last step
-            self.clear_d[: self.n_clear] += self.dt * (self.clear_grad[: self.n_clear] @ self.xi)
+            kernels.predict_clearance(self.clear_grad, self.clear_d, self.xi, self.n_clear, self.dt)
 
     # -- outputs -----------------------------------------------------------------
     def _output(self) -> None:

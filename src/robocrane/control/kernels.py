@@ -603,3 +603,15 @@ def finish_step(pose_cmd, xi, dt, a, b, gravity, masses, coms, extra, t_min, t_m
         lz = a[i, 2] - (pose_cmd[2, 3] + pose_cmd[2, 0] * b[i, 0] + pose_cmd[2, 1] * b[i, 1]
                         + pose_cmd[2, 2] * b[i, 2])
         lengths_next[i] = math.sqrt(lx * lx + ly * ly + lz * lz)
+
+
+@kernel(error_model="python")
+def predict_clearance(grad, dist, xi, n, dt):  # pragma: no cover - compiled
+    """Between two exact clearance evaluations: ``dist[:n] += dt·(grad[:n] @ xi)``,
+    the first ``n`` distances moved along their gradients by the last step's twist
+    (in place, without numpy's temporaries)."""
+    for k in range(n):
+        s = 0.0
+        for j in range(6):
+            s += grad[k, j] * xi[j]
+        dist[k] += dt * s
