@@ -16,14 +16,18 @@ not exempt: force mode lowers the clearance it asks for (``d_safe``) instead.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import coal
 import numpy as np
 from numpy.typing import NDArray
 
-from robocrane.control.kernels import broad_phase, crane_box_gap
+from robocrane.control.kernels import (
+    broad_phase,
+    clearance_frames,
+    clearance_gradient,
+    crane_box_gap,
+)
 from robocrane.crane import Crane
 
 FloatArray = NDArray[np.float64]
@@ -43,12 +47,6 @@ class _Body:
     radius: float  # bounding-sphere radius [m]
 
 
-def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
-    """3-vector cross product (numpy's np.cross costs tens of µs per call)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
-                     a[0] * b[1] - a[1] * b[0]])
-
-
 class ClearanceModel:
     """Distances and twist gradients of the close body–obstacle pairs.
 
@@ -65,8 +63,6 @@ class ClearanceModel:
         self.horizon_m = float(horizon_m)
         self._req = coal.DistanceRequest()
         self._res = coal.DistanceResult()
-        self._tf_a = coal.Transform3s()
-        self._tf_b = coal.Transform3s()
         self.obstacles: list[tuple[str, coal.CollisionGeometry, FloatArray, FloatArray, float]] = []
         for o in crane.obstacles:
             if o.shape == "box":
@@ -109,13 +105,33 @@ class ClearanceModel:
         self._obs_hi = np.array([b.max(axis=0) for b in boxes]).reshape(-1, 3)
         self._platform_reach = max(float(np.linalg.norm(b.local)) + b.radius
                                    for b in self.bodies[: self._n_fixed])
-        self._query = np.empty((self._n_fixed, 3))
         self._cable_frac = (np.arange(CABLE_SPHERES) + 0.5) / CABLE_SPHERES
         self._obs_rot = np.array([o.pose[:3, :3] for o in crane.obstacles]).reshape(-1, 3, 3)
         self._obs_half = np.array([o.half_extents_m for o in crane.obstacles]).reshape(-1, 3)
         self._fixed_local = np.array([b.local for b in self.bodies[: self._n_fixed]])
         self._fixed_radius = np.array([b.radius for b in self.bodies[: self._n_fixed]])
         self._body_gap = np.empty((len(self.bodies), len(self.obstacles)))
+        # the obstacles' placements are fixed: one coal transform each, set once; one
+        # per body, set once per evaluation for the bodies the broad phase keeps
+        self._obs_tf = []
+        for _name, _geom, o_rot, o_pos, _r in self.obstacles:
+            tf = coal.Transform3s()
+            tf.setRotation(o_rot)
+            tf.setTranslation(o_pos)
+            self._obs_tf.append(tf)
+        self._body_tf = [coal.Transform3s() for _ in self.bodies]
+        # the compiled placements' outputs and the pairs' results, allocated once
+        n_pairs = len(self.bodies) * max(1, len(self.obstacles))
+        self._attach = np.empty((6, 3))
+        self._seg_len = np.empty(6)
+        self._fixed_pos = np.empty((self._n_fixed, 3))
+        self._cable_rot = np.empty((6, 3, 3))
+        self._cable_pos = np.empty((6, 3))
+        self._rot_tmp = np.empty((3, 3))
+        self._placed = np.zeros(len(self.bodies), dtype=bool)
+        self._pair_d = np.empty(n_pairs)
+        self._pair_grad = np.empty((n_pairs, 6))
+        self._nan3 = np.full(3, np.nan)
 
     def close_pairs(self, pose: FloatArray, grad_out: FloatArray, dist_out: FloatArray,
                     names_out: list[str] | None = None) -> int:
@@ -124,7 +140,6 @@ class ClearanceModel:
         Pairs are taken closest first when there are more than rows.
         """
         rot = pose[:3, :3]
-        p = pose[:3, 3]
         n_obs = len(self.obstacles)
         if n_obs == 0:
             return 0
@@ -140,68 +155,57 @@ class ClearanceModel:
                        self._fixed_local, self._fixed_radius, self._cable_frac,
                        self._obs_pos, self._obs_rot, self._obs_half, body_gap) > self.horizon_m:
             return 0
-        attach = p + self.crane.platform_points @ rot.T  # (6, 3)
+        # placements (compiled): attachment points, cable lengths and frames, body centres
+        attach, seg_len, fixed_pos = self._attach, self._seg_len, self._fixed_pos
+        cable_rot, cable_pos = self._cable_rot, self._cable_pos
         exits = self.crane.base_points
+        clearance_frames(pose, exits, self.crane.platform_points, self._fixed_local, attach,
+                         seg_len, fixed_pos, cable_rot, cable_pos)
         n_fixed = self._n_fixed
-        seg = attach - exits
-        seg_len = np.sqrt((seg * seg).sum(axis=1))
-        q = self._query
-        for k in range(n_fixed):
-            q[k] = p + rot @ self.bodies[k].local
-        cand = np.argwhere(body_gap <= self.horizon_m)
-        centres = q
-        found: list[tuple[float, FloatArray, str]] = []
-        for bi, oi in cand:
-            body = self.bodies[bi]
-            name, geom, o_rot, o_pos, _r = self.obstacles[oi]
-            if body.kind == 0:
-                b_rot = rot
-                b_pos = centres[bi]
-                cable = -1
-            else:
-                cable = int(body.local[0])
-                length = float(seg_len[cable])
-                if length < 1e-9:
-                    continue
-                z = seg[cable] / length
-                helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-                xx = _cross(helper, z)
-                xx /= math.sqrt(float(xx @ xx))
-                b_rot = np.empty((3, 3))
-                b_rot[:, 0] = xx
-                b_rot[:, 1] = _cross(z, xx)
-                b_rot[:, 2] = z
-                b_pos = (attach[cable] + exits[cable]) / 2.0
-                body.geometry.halfLength = length / 2.0
-            self._tf_a.setRotation(o_rot)
-            self._tf_a.setTranslation(o_pos)
-            self._tf_b.setRotation(b_rot)
-            self._tf_b.setTranslation(b_pos)
-            self._res.clear()
-            d = coal.distance(geom, self._tf_a, body.geometry, self._tf_b, self._req, self._res)
-            if d > self.horizon_m:
+        placed = self._placed
+        placed[:] = False
+        res, req, horizon = self._res, self._req, self.horizon_m
+        bodies, obstacles = self.bodies, self.obstacles
+        dists = self._pair_d
+        grads = self._pair_grad
+        which: list[tuple[int, int]] = []
+        for bi, oi in zip(*np.nonzero(body_gap <= horizon), strict=True):
+            bi, oi = int(bi), int(oi)
+            body = bodies[bi]
+            cable = bi - n_fixed
+            tf = self._body_tf[bi]
+            if not placed[bi]:  # place each body once
+                if cable < 0:
+                    self._rot_tmp[...] = rot
+                    tf.setRotation(self._rot_tmp)
+                    tf.setTranslation(fixed_pos[bi])
+                else:
+                    if seg_len[cable] == 0.0:
+                        continue  # degenerate cable: no distance
+                    body.geometry.halfLength = float(seg_len[cable]) / 2.0
+                    tf.setRotation(cable_rot[cable])
+                    tf.setTranslation(cable_pos[cable])
+                placed[bi] = True
+            res.clear()
+            d = coal.distance(obstacles[oi][1], self._obs_tf[oi], body.geometry, tf, req, res)
+            if d > horizon:
                 continue
-            w_obs = np.asarray(self._res.getNearestPoint1())
-            w_body = np.asarray(self._res.getNearestPoint2())
-            n = w_body - w_obs
-            nn = math.sqrt(float(n @ n))
-            n = n / nn if nn > 1e-12 else np.asarray(self._res.normal, dtype=np.float64)
-            if cable < 0:
-                lever = w_body - p
-                scale = 1.0
-            else:
-                sv = seg[cable]
-                scale = min(1.0, max(0.0, float((w_body - exits[cable]) @ sv / (sv @ sv))))
-                lever = attach[cable] - p
-            grad = np.empty(6)
-            grad[:3] = scale * n
-            grad[3:] = scale * _cross(lever, n)
-            found.append((d, grad, f"{body.name} / {name}"))
-        found.sort(key=lambda e: e[0])
-        k = min(len(found), len(dist_out))
+            j = len(which)
+            w_obs = res.getNearestPoint1()
+            w_body = res.getNearestPoint2()
+            if not clearance_gradient(w_obs, w_body, self._nan3, cable, pose, attach, exits,
+                                      grads[j]):
+                clearance_gradient(w_obs, w_body, np.asarray(res.normal, dtype=np.float64),
+                                   cable, pose, attach, exits, grads[j])
+            dists[j] = d
+            which.append((bi, oi))
+        order = np.argsort(dists[: len(which)], kind="stable")
+        k = min(len(which), len(dist_out))
         for i in range(k):
-            dist_out[i] = found[i][0]
-            grad_out[i] = found[i][1]
+            j = int(order[i])
+            dist_out[i] = dists[j]
+            grad_out[i] = grads[j]
             if names_out is not None:
-                names_out.append(found[i][2])
+                bi, oi = which[j]
+                names_out.append(f"{bodies[bi].name} / {obstacles[oi][0]}")
         return k

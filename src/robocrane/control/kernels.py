@@ -615,3 +615,93 @@ def predict_clearance(grad, dist, xi, n, dt):  # pragma: no cover - compiled
         for j in range(6):
             s += grad[k, j] * xi[j]
         dist[k] += dt * s
+
+
+@kernel(error_model="python")
+def clearance_frames(pose, exits, attach_local, fixed_local, attach, seg_len, fixed_pos,
+                     cable_rot, cable_pos):  # pragma: no cover - compiled
+    """Placements of the clearance bodies at ``pose``: the attachment points
+    ``attach (6,3) = p + R·b``, the cables' lengths ``seg_len (6,)``, the
+    platform-fixed bodies' centres ``fixed_pos (nf,3) = p + R·c`` and each cable's
+    capsule frame (``cable_rot (6,3,3)``: z along exit → attachment, x = the
+    normalised ``e × z`` with ``e = e_x`` unless z is within ~25° of it (then
+    ``e_y``), y = z × x; ``cable_pos (6,3)``: the cable's midpoint). A cable
+    shorter than 1e-9 m gets length 0 and no frame."""
+    for i in range(6):
+        for r in range(3):
+            attach[i, r] = pose[r, 3] + (pose[r, 0] * attach_local[i, 0]
+                                         + pose[r, 1] * attach_local[i, 1]
+                                         + pose[r, 2] * attach_local[i, 2])
+    for k in range(fixed_local.shape[0]):
+        for r in range(3):
+            fixed_pos[k, r] = pose[r, 3] + (pose[r, 0] * fixed_local[k, 0]
+                                            + pose[r, 1] * fixed_local[k, 1]
+                                            + pose[r, 2] * fixed_local[k, 2])
+    for i in range(6):
+        sx = attach[i, 0] - exits[i, 0]
+        sy = attach[i, 1] - exits[i, 1]
+        sz = attach[i, 2] - exits[i, 2]
+        length = math.sqrt(sx * sx + sy * sy + sz * sz)
+        seg_len[i] = length
+        for r in range(3):
+            cable_pos[i, r] = (attach[i, r] + exits[i, r]) / 2.0
+        if length < 1e-9:
+            seg_len[i] = 0.0
+            continue
+        zx, zy, zz = sx / length, sy / length, sz / length
+        if abs(zx) < 0.9:  # e = e_x: e × z = (0, −z_z, z_y)
+            xx, xy, xz = 0.0, -zz, zy
+        else:  # e = e_y: e × z = (z_z, 0, −z_x)
+            xx, xy, xz = zz, 0.0, -zx
+        nx = math.sqrt(xx * xx + xy * xy + xz * xz)
+        xx, xy, xz = xx / nx, xy / nx, xz / nx
+        cable_rot[i, 0, 0] = xx
+        cable_rot[i, 1, 0] = xy
+        cable_rot[i, 2, 0] = xz
+        cable_rot[i, 0, 1] = zy * xz - zz * xy
+        cable_rot[i, 1, 1] = zz * xx - zx * xz
+        cable_rot[i, 2, 1] = zx * xy - zy * xx
+        cable_rot[i, 0, 2] = zx
+        cable_rot[i, 1, 2] = zy
+        cable_rot[i, 2, 2] = zz
+
+
+@kernel(error_model="python")
+def clearance_gradient(w_obs, w_body, normal, cable, pose, attach, exits,
+                       out):  # pragma: no cover - compiled
+    """Twist gradient ``out (6,)`` of one pair's distance from its witness points
+    (obstacle, body): the unit normal ``n`` from the obstacle's point to the body's
+    (``normal`` when they coincide) and, for a platform-fixed body (``cable < 0``),
+    ``(n, (w_body − p) × n)``; for cable ``cable``, whose exit point is fixed, the
+    same at the attachment point scaled by the witness's fraction along the cable.
+    Returns False when the witness points coincide and ``normal`` is not finite."""
+    nx = w_body[0] - w_obs[0]
+    ny = w_body[1] - w_obs[1]
+    nz = w_body[2] - w_obs[2]
+    nn = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if nn > 1e-12:
+        nx, ny, nz = nx / nn, ny / nn, nz / nn
+    else:
+        nx, ny, nz = normal[0], normal[1], normal[2]
+        if not (math.isfinite(nx) and math.isfinite(ny) and math.isfinite(nz)):
+            return False
+    if cable < 0:
+        lx, ly, lz = w_body[0] - pose[0, 3], w_body[1] - pose[1, 3], w_body[2] - pose[2, 3]
+        scale = 1.0
+    else:
+        svx = attach[cable, 0] - exits[cable, 0]
+        svy = attach[cable, 1] - exits[cable, 1]
+        svz = attach[cable, 2] - exits[cable, 2]
+        f = ((w_body[0] - exits[cable, 0]) * svx + (w_body[1] - exits[cable, 1]) * svy
+             + (w_body[2] - exits[cable, 2]) * svz) / (svx * svx + svy * svy + svz * svz)
+        scale = min(1.0, max(0.0, f))
+        lx = attach[cable, 0] - pose[0, 3]
+        ly = attach[cable, 1] - pose[1, 3]
+        lz = attach[cable, 2] - pose[2, 3]
+    out[0] = scale * nx
+    out[1] = scale * ny
+    out[2] = scale * nz
+    out[3] = scale * (ly * nz - lz * ny)
+    out[4] = scale * (lz * nx - lx * nz)
+    out[5] = scale * (lx * ny - ly * nx)
+    return True
