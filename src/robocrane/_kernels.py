@@ -298,20 +298,24 @@ def fk_newton(a, b, target, guess, tol, max_iter, pose, info, ws):  # pragma: no
     info[2] = worst
 
 
-@njit(cache=True)  # (allocates: not for the cycle)
+@kernel(error_model="python")
+def _dot3(a0, a1, a2, b0, b1, b2):  # pragma: no cover - compiled
+    """``a·b`` summed as the library's 3×3 loops do (from 0.0, in index order)."""
+    return ((0.0 + a0 * b0) + a1 * b1) + a2 * b2
+
+
+@kernel(error_model="python")
 def geometric_stiffness_into(pose, a, b, t, out):  # pragma: no cover - compiled
     """Geometric stiffness of the cables at fixed tensions ``t`` into ``out (6,6)``.
 
     ``K_geo = −∂(W·t)/∂ξ`` at fixed t (see :mod:`robocrane.statics`):
     ``Σ t_i [[P/L, −P[r]/L], [[r]P/L, −[r]P[r]/L − [u][r]]]`` with ``P = I − u uᵀ``.
     """
+    # (the 3×3 temporaries are tuples in registers: nothing is allocated, so the
+    # control cycle's tension kernels call this too)
     for i in range(6):
         for j in range(6):
             out[i, j] = 0.0
-    p = np.empty((3, 3))
-    rx = np.empty((3, 3))
-    ux = np.empty((3, 3))
-    pr = np.empty((3, 3))
     for c in range(6):
         bx = b[c, 0]
         by = b[c, 1]
@@ -326,46 +330,38 @@ def geometric_stiffness_into(pose, a, b, t, out):  # pragma: no cover - compiled
         u0 = l0 / ln
         u1 = l1 / ln
         u2 = l2 / ln
-        s = t[c] / ln
-        u = (u0, u1, u2)
-        for i in range(3):
-            for j in range(3):
-                p[i, j] = (1.0 if i == j else 0.0) - u[i] * u[j]
-        rx[0, 0] = 0.0
-        rx[0, 1] = -r2
-        rx[0, 2] = r1
-        rx[1, 0] = r2
-        rx[1, 1] = 0.0
-        rx[1, 2] = -r0
-        rx[2, 0] = -r1
-        rx[2, 1] = r0
-        rx[2, 2] = 0.0
-        ux[0, 0] = 0.0
-        ux[0, 1] = -u2
-        ux[0, 2] = u1
-        ux[1, 0] = u2
-        ux[1, 1] = 0.0
-        ux[1, 2] = -u0
-        ux[2, 0] = -u1
-        ux[2, 1] = u0
-        ux[2, 2] = 0.0
+        tc = t[c]
+        s = tc / ln
+        # P = I − u uᵀ, [r], [u] (rows)
+        pm = ((1.0 - u0 * u0, 0.0 - u0 * u1, 0.0 - u0 * u2),
+              (0.0 - u1 * u0, 1.0 - u1 * u1, 0.0 - u1 * u2),
+              (0.0 - u2 * u0, 0.0 - u2 * u1, 1.0 - u2 * u2))
+        rx = ((0.0, -r2, r1), (r2, 0.0, -r0), (-r1, r0, 0.0))
+        ux = ((0.0, -u2, u1), (u2, 0.0, -u0), (-u1, u0, 0.0))
         # pr = P [r]
+        p0, p1, p2 = pm
+        x0, x1, x2 = rx
+        pr = ((_dot3(p0[0], p0[1], p0[2], x0[0], x1[0], x2[0]),
+               _dot3(p0[0], p0[1], p0[2], x0[1], x1[1], x2[1]),
+               _dot3(p0[0], p0[1], p0[2], x0[2], x1[2], x2[2])),
+              (_dot3(p1[0], p1[1], p1[2], x0[0], x1[0], x2[0]),
+               _dot3(p1[0], p1[1], p1[2], x0[1], x1[1], x2[1]),
+               _dot3(p1[0], p1[1], p1[2], x0[2], x1[2], x2[2])),
+              (_dot3(p2[0], p2[1], p2[2], x0[0], x1[0], x2[0]),
+               _dot3(p2[0], p2[1], p2[2], x0[1], x1[1], x2[1]),
+               _dot3(p2[0], p2[1], p2[2], x0[2], x1[2], x2[2])))
         for i in range(3):
+            pi = pm[i]
+            ri = rx[i]
+            ui = ux[i]
+            qi = pr[i]
             for j in range(3):
-                acc = 0.0
-                for k in range(3):
-                    acc += p[i, k] * rx[k, j]
-                pr[i, j] = acc
-        for i in range(3):
-            for j in range(3):
-                out[i, j] += s * p[i, j]
-                out[i, 3 + j] -= s * pr[i, j]
-                rp = 0.0  # ([r] P)_ij
-                rpr = 0.0  # ([r] P [r])_ij
-                urx = 0.0  # ([u][r])_ij
-                for k in range(3):
-                    rp += rx[i, k] * p[k, j]
-                    rpr += rx[i, k] * pr[k, j]
-                    urx += ux[i, k] * rx[k, j]
+                out[i, j] += s * pi[j]
+                out[i, 3 + j] -= s * qi[j]
+                rp = _dot3(ri[0], ri[1], ri[2], pm[0][j], pm[1][j], pm[2][j])  # ([r] P)_ij
+                rpr = _dot3(ri[0], ri[1], ri[2], pr[0][j], pr[1][j], pr[2][j])  # ([r] P [r])_ij
+                urx = _dot3(ui[0], ui[1], ui[2], rx[0][j], rx[1][j], rx[2][j])  # ([u][r])_ij
                 out[3 + i, j] += s * rp
-                out[3 + i, 3 + j] -= s * rpr + t[c] * urx
+                out[3 + i, 3 + j] -= s * rpr + tc * urx
+
+

@@ -17,6 +17,7 @@ import numpy as np
 
 from robocrane._jit import kernel
 from robocrane._kernels import _apply_step, solve6, structure_into
+from robocrane._kernels import geometric_stiffness_into as geometric_stiffness
 from robocrane.control.views import view2d
 
 STATE_OK = 0
@@ -136,69 +137,6 @@ def lu6_solve_columns(work, piv, y):  # pragma: no cover - compiled
             for k in range(i + 1, 6):
                 s -= work[i, k] * y[k, j]
             y[i, j] = s / d
-
-
-@kernel(error_model="python")
-def _dot3(a0, a1, a2, b0, b1, b2):  # pragma: no cover - compiled
-    """``a·b`` summed as the library's 3×3 loops do (from 0.0, in index order)."""
-    return ((0.0 + a0 * b0) + a1 * b1) + a2 * b2
-
-
-@kernel(error_model="python")
-def geometric_stiffness(pose, a, b, t, out):  # pragma: no cover - compiled
-    """:func:`robocrane._kernels.geometric_stiffness_into` with its 3×3 temporaries in
-    registers instead of four arrays allocated per call: the same arithmetic in the
-    same order (so the same bits, signed zeros included)."""
-    for i in range(6):
-        for j in range(6):
-            out[i, j] = 0.0
-    for c in range(6):
-        bx = b[c, 0]
-        by = b[c, 1]
-        bz = b[c, 2]
-        r0 = pose[0, 0] * bx + pose[0, 1] * by + pose[0, 2] * bz
-        r1 = pose[1, 0] * bx + pose[1, 1] * by + pose[1, 2] * bz
-        r2 = pose[2, 0] * bx + pose[2, 1] * by + pose[2, 2] * bz
-        l0 = a[c, 0] - (pose[0, 3] + r0)
-        l1 = a[c, 1] - (pose[1, 3] + r1)
-        l2 = a[c, 2] - (pose[2, 3] + r2)
-        ln = math.sqrt(l0 * l0 + l1 * l1 + l2 * l2)
-        u0 = l0 / ln
-        u1 = l1 / ln
-        u2 = l2 / ln
-        tc = t[c]
-        s = tc / ln
-        # P = I − u uᵀ, [r], [u] (rows)
-        pm = ((1.0 - u0 * u0, 0.0 - u0 * u1, 0.0 - u0 * u2),
-              (0.0 - u1 * u0, 1.0 - u1 * u1, 0.0 - u1 * u2),
-              (0.0 - u2 * u0, 0.0 - u2 * u1, 1.0 - u2 * u2))
-        rx = ((0.0, -r2, r1), (r2, 0.0, -r0), (-r1, r0, 0.0))
-        ux = ((0.0, -u2, u1), (u2, 0.0, -u0), (-u1, u0, 0.0))
-        # pr = P [r]
-        p0, p1, p2 = pm
-        x0, x1, x2 = rx
-        pr = ((_dot3(p0[0], p0[1], p0[2], x0[0], x1[0], x2[0]),
-               _dot3(p0[0], p0[1], p0[2], x0[1], x1[1], x2[1]),
-               _dot3(p0[0], p0[1], p0[2], x0[2], x1[2], x2[2])),
-              (_dot3(p1[0], p1[1], p1[2], x0[0], x1[0], x2[0]),
-               _dot3(p1[0], p1[1], p1[2], x0[1], x1[1], x2[1]),
-               _dot3(p1[0], p1[1], p1[2], x0[2], x1[2], x2[2])),
-              (_dot3(p2[0], p2[1], p2[2], x0[0], x1[0], x2[0]),
-               _dot3(p2[0], p2[1], p2[2], x0[1], x1[1], x2[1]),
-               _dot3(p2[0], p2[1], p2[2], x0[2], x1[2], x2[2])))
-        for i in range(3):
-            pi = pm[i]
-            ri = rx[i]
-            ui = ux[i]
-            qi = pr[i]
-            for j in range(3):
-                out[i, j] += s * pi[j]
-                out[i, 3 + j] -= s * qi[j]
-                rp = _dot3(ri[0], ri[1], ri[2], pm[0][j], pm[1][j], pm[2][j])  # ([r] P)_ij
-                rpr = _dot3(ri[0], ri[1], ri[2], pr[0][j], pr[1][j], pr[2][j])  # ([r] P [r])_ij
-                urx = _dot3(ui[0], ui[1], ui[2], rx[0][j], rx[1][j], rx[2][j])  # ([u][r])_ij
-                out[3 + i, j] += s * rp
-                out[3 + i, 3 + j] -= s * rpr + tc * urx
 
 
 @kernel(error_model="python")

@@ -446,32 +446,6 @@ def _call_void2_typer(typingctx, fn, a, b):  # pragma: no cover - compile time
 _call_void2: Any = intrinsic(_call_void2_typer)
 
 
-def _f64_pointer_typer(typingctx, addr):  # pragma: no cover - compile time
-    """An int64 address as a ``double*``."""
-    sig = types.CPointer(types.float64)(types.int64)
-
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], context.get_value_type(signature.return_type))
-
-    return sig, codegen
-
-
-_f64_pointer: Any = intrinsic(_f64_pointer_typer)
-
-
-def _i64_pointer_typer(typingctx, addr):  # pragma: no cover - compile time
-    """An int64 address as an ``int64_t*``."""
-    sig = types.CPointer(types.int64)(types.int64)
-
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], context.get_value_type(signature.return_type))
-
-    return sig, codegen
-
-
-_i64_pointer: Any = intrinsic(_i64_pointer_typer)
-
-
 def _pointer_intrinsic(element: Any) -> Any:  # pragma: no cover - compile time
     """An intrinsic taking an int64 address to a pointer to ``element``."""
     def typer(typingctx, addr):
@@ -485,6 +459,8 @@ def _pointer_intrinsic(element: Any) -> Any:  # pragma: no cover - compile time
     return intrinsic(typer)
 
 
+_f64_pointer: Any = _pointer_intrinsic(types.float64)
+_i64_pointer: Any = _pointer_intrinsic(types.int64)
 _u8_pointer: Any = _pointer_intrinsic(types.uint8)
 _i8_pointer: Any = _pointer_intrinsic(types.int8)
 _i32_pointer: Any = _pointer_intrinsic(types.int32)
