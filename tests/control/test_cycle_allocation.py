@@ -14,7 +14,6 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from robocrane.control import kernels
 from robocrane.control.controller import Controller
 from robocrane.control.simulate import simulate
 from robocrane.poses import pose_from_xyzrpy
@@ -26,12 +25,13 @@ extra 6×6 arrays in the cycle exceed it)."""
 
 @pytest.mark.parametrize("near_obstacle", [False, True])
 def test_cycle_allocates_little_and_retains_nothing(near_obstacle: bool) -> None:
-    """In open space, and above the work table, where the obstacle distances are
-    predicted from their gradients between exact evaluations."""
+    """In open space, and just above the work table, where the close pairs' distances
+    are predicted from their gradients between exact evaluations spread over the
+    cycles."""
     held: dict[str, Controller] = {}
     axes = [0.3, -0.2, 0.0, 0.0, 0.0, 0.2] if near_obstacle else [0.6, 0.2, 0.0, 0.0, 0.0, 0.3]
     script = [(0.0, "button", "servo"), (0.05, "input", axes)]
-    start = pose_from_xyzrpy(0.6, -0.3, 4.55) if near_obstacle else None
+    start = pose_from_xyzrpy(0.6, -0.3, 4.79) if near_obstacle else None  # 6 cm above the table
     simulate("nist-large", script, duration_s=0.3, payload_mass=200.0, start_pose=start,
              on_controller=lambda c: held.setdefault("ctl", c))
     ctl = held["ctl"]
@@ -64,14 +64,3 @@ def test_cycle_allocates_little_and_retains_nothing(near_obstacle: bool) -> None
     # sleep_until, outside the measurement)
     assert np.median(peaks) < TRANSIENT_BUDGET_B, np.median(peaks)
     assert retained < 16 * 1024, retained  # 1000 cycles keep nothing
-
-
-def test_clearance_prediction_moves_the_distances_along_their_gradients() -> None:
-    rng = np.random.default_rng(3)
-    grad = rng.normal(size=(12, 6))
-    dist = rng.uniform(0.1, 1.0, 12)
-    xi = rng.normal(size=6)
-    want = dist.copy()
-    want[:7] += 0.001 * (grad[:7] @ xi)
-    kernels.predict_clearance(grad, dist, xi, 7, 0.001)
-    np.testing.assert_allclose(dist, want, rtol=0, atol=1e-15)

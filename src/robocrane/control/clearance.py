@@ -12,10 +12,33 @@ Bodies: the platform as a thin triangular slab (its bounding box in {P}), the
 payload as a box around its centre of mass (when carried), each cable as a
 thin capsule. The obstacle the platform's force sensor is meant to touch is
 not exempt: force mode lowers the clearance it asks for (``d_safe``) instead.
+
+:meth:`ClearanceModel.close_pairs` evaluates every close pair at once (one coal
+distance each, 5–10 µs plus its witness points). The control cycle uses
+:meth:`ClearanceModel.track` instead, which spreads that work over
+``every`` cycles: it keeps a table of all body–obstacle pairs, predicts each
+pair's distance from its gradient between exact evaluations, and evaluates
+exactly only ``1/every`` of the close pairs per cycle, the longest
+unevaluated first — so each pair is refreshed about every ``every`` cycles, as
+if all were evaluated together every ``every`` cycles, without one cycle in
+``every`` paying for all of them. A pair that comes within the horizon is
+evaluated at once when it could reach the clearance before its turn. And a
+pair whose body cannot come close enough to matter before its next evaluation
+*rests* — it is neither evaluated nor handed to the QP (and when its rest ends,
+only its next evaluation puts it back into the QP): with ``r`` the most a
+body can approach per cycle at the model's platform speed limits (twice over),
+a pair last found at exact distance ``d`` rests while ``d − r·(age + 2·every)``
+is above ``d_safe + r/γ``, where the QP's velocity damper (``dt·ḋ ≥ γ·(d_safe −
+d)``) cannot bind (the ``2·every`` cycles cover its wait for an evaluation once
+it is due). Above the work table most pairs rest; the table's pairs are
+refreshed every ``every`` cycles only when the platform comes close. When a
+cycle passes without a call (an idle or stiffness-mode cycle), the table starts
+afresh.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import coal
@@ -23,8 +46,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from robocrane.control.kernels import (
+    PAIR_ACTIVE,
+    PAIR_AGE,
+    PAIR_CANDIDATE,
+    PAIR_VALID,
     broad_phase,
+    clearance_advance,
+    clearance_discover,
     clearance_frames,
+    clearance_gather,
     clearance_gradient,
     crane_box_gap,
 )
@@ -47,6 +77,23 @@ class _Body:
     radius: float  # bounding-sphere radius [m]
 
 
+class _PairTable:
+    """Distance, gradient and bookkeeping of every body–obstacle pair (allocated once)."""
+
+    def __init__(self, n_pairs: int) -> None:
+        self.dist = np.full(n_pairs, np.inf)  # predicted since the last exact value
+        self.exact = np.full(n_pairs, np.inf)  # the last exact value
+        self.grad = np.zeros((n_pairs, 6))
+        self.gap = np.full(n_pairs, np.inf)
+        self.state = np.zeros((n_pairs, 4), dtype=np.int64)  # PAIR_* columns
+        self.pick = np.zeros(n_pairs, dtype=np.int64)
+        self.which = np.zeros(n_pairs, dtype=np.int64)
+        self.n_candidates = 0
+        self.credit = np.zeros(1, dtype=np.int64)  # evaluations owed, in 1/every
+        self.next_cycle = -1  # the cycle expected next (another one: start afresh)
+        self.next_discovery = 0
+
+
 class ClearanceModel:
     """Distances and twist gradients of the close body–obstacle pairs.
 
@@ -55,12 +102,20 @@ class ClearanceModel:
         payload_half_extents: half sizes of the payload's box [m] (None = no payload body).
         payload_center: payload box centre in {P} [m].
         horizon_m: pairs farther apart than this (bounding spheres) are skipped.
+        every: :meth:`track` refreshes each close pair about every this many cycles.
+        period_s: the control period [s] (with the model's platform speed limits it
+            bounds how far a body moves before its pair's turn comes).
     """
 
     def __init__(self, crane: Crane, payload_half_extents: FloatArray | None = None,
-                 payload_center: FloatArray | None = None, horizon_m: float = 0.5) -> None:
+                 payload_center: FloatArray | None = None, horizon_m: float = 0.5, *,
+                 every: int = 1, period_s: float = 0.001) -> None:
+        if every < 1 or not period_s > 0.0:
+            raise ValueError(f"every must be >= 1 and period_s > 0, got {every}, {period_s}")
         self.crane = crane
         self.horizon_m = float(horizon_m)
+        self.every = int(every)
+        self.period_s = float(period_s)
         self._req = coal.DistanceRequest()
         self._res = coal.DistanceResult()
         self.obstacles: list[tuple[str, coal.CollisionGeometry, FloatArray, FloatArray, float]] = []
@@ -127,85 +182,167 @@ class ClearanceModel:
         self._fixed_pos = np.empty((self._n_fixed, 3))
         self._cable_rot = np.empty((6, 3, 3))
         self._cable_pos = np.empty((6, 3))
-        self._rot_tmp = np.empty((3, 3))
+        self._rot = np.empty((3, 3))  # the pose's rotation (clearance_frames)
         self._placed = np.zeros(len(self.bodies), dtype=bool)
-        self._pair_d = np.empty(n_pairs)
-        self._pair_grad = np.empty((n_pairs, 6))
         self._nan3 = np.full(3, np.nan)
+        # per-body views of the placements, taken once (a view costs as much as a
+        # coal call's argument conversion)
+        self._fixed_pos_v = list(self._fixed_pos)
+        self._cable_rot_v = list(self._cable_rot)
+        self._cable_pos_v = list(self._cable_pos)
+        self._all = _PairTable(n_pairs)  # close_pairs' (every pair at once)
+        self._tracked = _PairTable(n_pairs)  # track's (spread over cycles)
+        # a pair that enters the horizon waits for its turn only if its body cannot
+        # close the bounding gap down to the clearance before then: twice the reach of
+        # ``every`` cycles at the model's platform speed limits
+        lim = crane.limits
+        speed = (math.inf if lim is None else
+                 lim.platform_speed_m_s + lim.platform_angular_speed_rad_s * self._platform_reach)
+        self.reach_m = 2.0 * self.period_s * speed
+        """How far a body may come closer to an obstacle per cycle, twice over [m]."""
+        self.defer_margin_m = 2 * self.every * self.reach_m
+        """What a pair's body may close while it waits for its evaluation (up to about
+        twice ``every`` cycles when several are due at once) [m]."""
 
     def close_pairs(self, pose: FloatArray, grad_out: FloatArray, dist_out: FloatArray,
                     names_out: list[str] | None = None) -> int:
-        """Fill up to ``len(dist_out)`` rows with (∇d, d) of the closest pairs; returns the count.
+        """Fill up to ``len(dist_out)`` rows with (∇d, d) of the closest pairs at ``pose``,
+        every close pair evaluated now; returns the count.
 
         Pairs are taken closest first when there are more than rows.
         """
-        rot = pose[:3, :3]
-        n_obs = len(self.obstacles)
-        if n_obs == 0:
+        if not self.obstacles:
             return 0
+        t = self._all
+        t.state.fill(0)
+        if self._discover(pose, t):
+            self._place(pose)
+            state = t.state
+            for p in range(len(t.dist)):
+                if state[p, PAIR_CANDIDATE]:
+                    self._evaluate(t, p, pose, math.inf)
+        k = int(clearance_gather(t.dist, t.grad, t.state, self.horizon_m, grad_out, dist_out,
+                                 t.which))
+        if names_out is not None:
+            names_out.extend(self.pair_name(int(p)) for p in t.which[:k])
+        return k
+
+    def track(self, pose: FloatArray, xi: FloatArray, cycle: int, grad_out: FloatArray,
+              dist_out: FloatArray, d_safe: float, damper_gain: float) -> int:
+        """The control cycle's :meth:`close_pairs`: the same rows, with the exact
+        evaluations spread over :attr:`every` cycles (see the module docstring).
+
+        Args:
+            pose: the commanded pose of this cycle.
+            xi: the last cycle's platform twist (the predictions move along it).
+            cycle: the cycle's number; when it is not the one after the last call's,
+                the table starts afresh (every close pair evaluated now).
+            grad_out, dist_out: the rows, as for :meth:`close_pairs`.
+            d_safe: the clearance the QP keeps this cycle [m].
+            damper_gain: the QP's velocity-damper gain γ (the share of the distance
+                to ``d_safe`` a cycle may close).
+
+        Only the pairs whose distance could matter this cycle fill rows: one whose
+        body cannot come within ``d_safe + reach/γ`` of its obstacle before its next
+        evaluation rests (see :func:`~robocrane.control.kernels.clearance_advance`).
+        """
+        if not self.obstacles:
+            return 0
+        t = self._tracked
+        # distances above the band cannot make the QP's velocity damper bind in one
+        # cycle (γ·(d − d_safe) exceeds any approach), so pairs above it may rest
+        band = d_safe + self.reach_m / damper_gain
+        urgent = band + self.defer_margin_m
+        if cycle != t.next_cycle or cycle >= t.next_discovery:
+            if cycle != t.next_cycle:  # a gap: nothing predicted can be trusted
+                t.state.fill(0)
+                t.credit[0] = 0
+                urgent = math.inf
+            t.n_candidates = self._discover(pose, t)
+            t.next_discovery = cycle + self.every
+        t.next_cycle = cycle + 1
+        if t.n_candidates == 0:
+            return 0
+        rest_above = band + self.defer_margin_m
+        n = clearance_advance(t.dist, t.exact, t.grad, t.gap, t.state, xi, self.period_s,
+                              self.every, self.reach_m, rest_above, urgent, t.pick, t.credit)
+        if n:
+            self._place(pose)
+            pick = t.pick
+            for i in range(n):
+                self._evaluate(t, int(pick[i]), pose, rest_above)
+        return int(clearance_gather(t.dist, t.grad, t.state, self.horizon_m, grad_out,
+                                    dist_out, t.which))
+
+    def pair_name(self, p: int) -> str:
+        """``"body / obstacle"`` of pair index ``p``."""
+        bi, oi = divmod(p, len(self.obstacles))
+        return f"{self.bodies[bi].name} / {self.obstacles[oi][0]}"
+
+    # -- the pieces ----------------------------------------------------------------
+    def _discover(self, pose: FloatArray, t: _PairTable) -> int:
+        """The candidate pairs at ``pose`` into ``t``; returns their number."""
+        body_gap = self._body_gap
         # cheapest test first: the crane's bounding box (exits, attachments, platform body)
         # against each obstacle's bounding box; most cycles end here
         if crane_box_gap(pose, self.crane.base_points, self.crane.platform_points,
                          self._platform_reach, self._obs_lo, self._obs_hi) > self.horizon_m:
-            return 0
-        # broad phase (compiled): spheres covering each body (cables as CABLE_SPHERES
-        # spheres each) against each obstacle's box (exact point-to-box distance)
-        body_gap = self._body_gap
-        if broad_phase(pose, self.crane.base_points, self.crane.platform_points,
-                       self._fixed_local, self._fixed_radius, self._cable_frac,
-                       self._obs_pos, self._obs_rot, self._obs_half, body_gap) > self.horizon_m:
-            return 0
-        # placements (compiled): attachment points, cable lengths and frames, body centres
-        attach, seg_len, fixed_pos = self._attach, self._seg_len, self._fixed_pos
-        cable_rot, cable_pos = self._cable_rot, self._cable_pos
+            body_gap.fill(math.inf)
+        else:
+            # broad phase (compiled): spheres covering each body (cables as CABLE_SPHERES
+            # spheres each) against each obstacle's box (exact point-to-box distance)
+            broad_phase(pose, self.crane.base_points, self.crane.platform_points,
+                        self._fixed_local, self._fixed_radius, self._cable_frac,
+                        self._obs_pos, self._obs_rot, self._obs_half, body_gap)
+        return int(clearance_discover(body_gap, self.horizon_m, t.gap, t.state))
+
+    def _place(self, pose: FloatArray) -> None:
+        """Placements (compiled) at ``pose``: attachment points, cable lengths and frames,
+        body centres; each body's coal transform is set when it is first needed."""
+        clearance_frames(pose, self.crane.base_points, self.crane.platform_points,
+                         self._fixed_local, self._attach, self._seg_len, self._fixed_pos,
+                         self._cable_rot, self._cable_pos, self._rot)
+        self._placed.fill(False)
+
+    def _evaluate(self, t: _PairTable, p: int, pose: FloatArray, rest_above: float) -> None:
+        """Pair ``p``'s exact distance and gradient at ``pose`` (after :meth:`_place`); it
+        is active (fills a row until its next evaluation) unless the distance is above
+        ``rest_above`` or the horizon."""
+        bi, oi = divmod(p, len(self.obstacles))
+        body = self.bodies[bi]
+        cable = bi - self._n_fixed
+        tf = self._body_tf[bi]
+        state = t.state
+        state[p, PAIR_VALID] = 1
+        state[p, PAIR_AGE] = 0
+        if not self._placed[bi]:  # place each body once
+            if cable < 0:
+                tf.setRotation(self._rot)
+                tf.setTranslation(self._fixed_pos_v[bi])
+            else:
+                length = float(self._seg_len[cable])
+                if length == 0.0:
+                    t.dist[p] = t.exact[p] = math.inf  # degenerate cable: no distance
+                    state[p, PAIR_ACTIVE] = 0
+                    return
+                body.geometry.halfLength = length / 2.0
+                tf.setRotation(self._cable_rot_v[cable])
+                tf.setTranslation(self._cable_pos_v[cable])
+            self._placed[bi] = True
+        res = self._res
+        res.clear()
+        d = coal.distance(self.obstacles[oi][1], self._obs_tf[oi], body.geometry, tf,
+                          self._req, res)
+        t.dist[p] = d
+        t.exact[p] = d
+        state[p, PAIR_ACTIVE] = 0 if d > rest_above else 1
+        if d > self.horizon_m:  # dropped by the gather (and resting)
+            t.grad[p] = 0.0
+            return
+        w_obs = res.getNearestPoint1()
+        w_body = res.getNearestPoint2()
         exits = self.crane.base_points
-        clearance_frames(pose, exits, self.crane.platform_points, self._fixed_local, attach,
-                         seg_len, fixed_pos, cable_rot, cable_pos)
-        n_fixed = self._n_fixed
-        placed = self._placed
-        placed[:] = False
-        res, req, horizon = self._res, self._req, self.horizon_m
-        bodies, obstacles = self.bodies, self.obstacles
-        dists = self._pair_d
-        grads = self._pair_grad
-        which: list[tuple[int, int]] = []
-        for bi, oi in zip(*np.nonzero(body_gap <= horizon), strict=True):
-            bi, oi = int(bi), int(oi)
-            body = bodies[bi]
-            cable = bi - n_fixed
-            tf = self._body_tf[bi]
-            if not placed[bi]:  # place each body once
-                if cable < 0:
-                    self._rot_tmp[...] = rot
-                    tf.setRotation(self._rot_tmp)
-                    tf.setTranslation(fixed_pos[bi])
-                else:
-                    if seg_len[cable] == 0.0:
-                        continue  # degenerate cable: no distance
-                    body.geometry.halfLength = float(seg_len[cable]) / 2.0
-                    tf.setRotation(cable_rot[cable])
-                    tf.setTranslation(cable_pos[cable])
-                placed[bi] = True
-            res.clear()
-            d = coal.distance(obstacles[oi][1], self._obs_tf[oi], body.geometry, tf, req, res)
-            if d > horizon:
-                continue
-            j = len(which)
-            w_obs = res.getNearestPoint1()
-            w_body = res.getNearestPoint2()
-            if not clearance_gradient(w_obs, w_body, self._nan3, cable, pose, attach, exits,
-                                      grads[j]):
-                clearance_gradient(w_obs, w_body, np.asarray(res.normal, dtype=np.float64),
-                                   cable, pose, attach, exits, grads[j])
-            dists[j] = d
-            which.append((bi, oi))
-        order = np.argsort(dists[: len(which)], kind="stable")
-        k = min(len(which), len(dist_out))
-        for i in range(k):
-            j = int(order[i])
-            dist_out[i] = dists[j]
-            grad_out[i] = grads[j]
-            if names_out is not None:
-                bi, oi = which[j]
-                names_out.append(f"{bodies[bi].name} / {obstacles[oi][0]}")
-        return k
+        if not clearance_gradient(w_obs, w_body, self._nan3, cable, pose, self._attach, exits,
+                                  t.grad, p):
+            clearance_gradient(w_obs, w_body, np.asarray(res.normal, dtype=np.float64),
+                               cable, pose, self._attach, exits, t.grad, p)

@@ -261,7 +261,8 @@ class Controller:
         if payload_half is not None and (payload_half.shape != (3,) or
                                          not np.all(payload_half > 0)):
             raise RobocraneError(f"payload_size must be 3 positive sizes, got {payload_size}")
-        self.clearance = ClearanceModel(crane, payload_half, self.coms[1])
+        self.clearance = ClearanceModel(crane, payload_half, self.coms[1],
+                                        every=s.clearance_every, period_s=self.dt)
         w = crane.winches
         self.w_radius = np.array(w.drum_radius_m)
         self.w_ratio = np.array(w.gear_ratio)
@@ -309,6 +310,7 @@ class Controller:
         self._qp_stage = cycle.entry_point(cycle.qp_stage, fb, ib, 0, False)
         self._check_stage = cycle.entry_point(cycle.check_stage, fb, ib, False)
         self._output_stage = cycle.entry_point(cycle.output_stage, fb, ib)
+        self._damper_gain = s.qp.damper_gain
         self._started = False
 
     # -- construction ------------------------------------------------------------
@@ -509,9 +511,12 @@ class Controller:
             tm[6] = clock() - t3
             return
         # 4. qp at the commanded pose
-        self._clearance(mode)
         s = self.settings
-        fv[_F_QP_PARAMS + P_CLEARANCE] = s.force_clearance_m if mode == _FORCE else s.clearance_m
+        fv[_F_QP_PARAMS + P_CLEARANCE] = d_safe = (s.force_clearance_m if mode == _FORCE
+                                                   else s.clearance_m)
+        self.n_clear = self.clearance.track(self.pose_cmd, self.xi, self.cycle,
+                                            self.clear_grad, self.clear_d, d_safe,
+                                            self._damper_gain)
         if self._gi is not None:
             ok = self._qp_stage(fb, ib, self.n_clear, self.use_cells) == QP_OK
             if self.qp_log is not None:  # recording for the solver comparison (off by default)
@@ -645,16 +650,6 @@ class Controller:
         w = min(s.home_gain_1_s * dr, rate * lim.platform_angular_speed_rad_s)
         self.xi_des[:3] = err_p * (v / dp) if dp > 0 else 0.0
         self.xi_des[3:] = err_r * (w / dr) if dr > 0 else 0.0
-
-    def _clearance(self, mode: Mode) -> None:
-        if not self.crane.obstacles:
-            self.n_clear = 0
-            return
-        if self.cycle % self.settings.clearance_every == 0:
-            self.n_clear = self.clearance.close_pairs(self.pose_cmd, self.clear_grad, self.clear_d)
-        elif self.n_clear:
-            # predict the distances from their gradients along the last step
-            kernels.predict_clearance(self.clear_grad, self.clear_d, self.xi, self.n_clear, self.dt)
 
     # -- outputs -----------------------------------------------------------------
     def _output(self) -> None:

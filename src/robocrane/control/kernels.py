@@ -543,28 +543,168 @@ def finish_step(pose_cmd, xi, dt, a, b, gravity, masses, coms, extra, t_min, t_m
         lengths_next[i] = math.sqrt(lx * lx + ly * ly + lz * lz)
 
 
+PAIR_CANDIDATE = 0
+"""Column of a pair's state: inside the broad phase's horizon at the last discovery."""
+PAIR_VALID = 1
+"""Column of a pair's state: has an exact distance since it became a candidate."""
+PAIR_AGE = 2
+"""Column of a pair's state: cycles since its last exact evaluation."""
+PAIR_ACTIVE = 3
+"""Column of a pair's state: its last exact distance was close enough to matter to
+the QP (set by the evaluation; only active pairs fill rows)."""
+
+
 @kernel(error_model="python")
-def predict_clearance(grad, dist, xi, n, dt):  # pragma: no cover - compiled
-    """Between two exact clearance evaluations: ``dist[:n] += dt·(grad[:n] @ xi)``,
-    the first ``n`` distances moved along their gradients by the last step's twist
-    (in place, without numpy's temporaries)."""
-    for k in range(n):
-        s = 0.0
+def clearance_discover(body_gap, horizon, gap, state):  # pragma: no cover - compiled
+    """Take the broad phase's bounding gaps ``body_gap (bodies, obstacles)`` as the
+    pairs' (pair ``p = body·obstacles + obstacle``): a pair within ``horizon`` is a
+    candidate, and one that was not a candidate before has no exact distance yet;
+    the others are dropped. Returns the number of candidates."""
+    n_obs = body_gap.shape[1]
+    n = 0
+    for bi in range(body_gap.shape[0]):
+        for oi in range(n_obs):
+            p = bi * n_obs + oi
+            g = body_gap[bi, oi]
+            gap[p] = g
+            if g <= horizon:
+                if state[p, PAIR_CANDIDATE] == 0:
+                    state[p, PAIR_CANDIDATE] = 1
+                    state[p, PAIR_VALID] = 0
+                n += 1
+            else:
+                state[p, PAIR_CANDIDATE] = 0
+                state[p, PAIR_VALID] = 0
+    return n
+
+
+@kernel(error_model="python")
+def clearance_advance(dist, exact, grad, gap, state, xi, dt, every, reach, rest_above,
+                      urgent_gap, pick, credit):  # pragma: no cover - compiled
+    """One cycle of the pair table between exact evaluations, in place.
+
+    The evaluated candidates' distances move along their gradients by the last
+    step's twist (``d += dt·(∇d·ξ)``) and age by one cycle. A pair *rests* while
+    its last exact distance, less ``reach`` [m] per cycle of age, stays above
+    ``rest_above`` (the caller's band where its distance could matter, plus a
+    margin for the wait before its next evaluation). Then the pairs to evaluate
+    exactly this cycle go into ``pick``: every candidate without a distance whose
+    bounding gap is at most ``urgent_gap``, and this cycle's share of the pairs due
+    (those without a distance and those not resting) — ``credit[0]`` accumulates
+    the pairs due per cycle, and each cycle takes its whole multiples of ``every``
+    — those without a distance first (smallest gap first), then the active ones that have mattered
+    longest since their last evaluation (cycles of age beyond their rest; lowest
+    index on ties). Returns how many pairs were picked.
+    """
+    n = dist.shape[0]
+    due = 0
+    for p in range(n):
+        if state[p, PAIR_CANDIDATE] == 0:
+            continue
+        if state[p, PAIR_VALID] != 0:
+            s = 0.0
+            for j in range(6):
+                s += grad[p, j] * xi[j]
+            dist[p] += dt * s
+            state[p, PAIR_AGE] += 1
+            if exact[p] - reach * state[p, PAIR_AGE] > rest_above:
+                continue  # resting
+        due += 1
+    k = 0
+    for p in range(n):
+        if state[p, PAIR_CANDIDATE] != 0 and state[p, PAIR_VALID] == 0 and gap[p] <= urgent_gap:
+            pick[k] = p
+            k += 1
+    credit[0] += due
+    budget = credit[0] // every
+    credit[0] -= budget * every
+    for _ in range(budget):
+        best = -1
+        best_new = False
+        best_key = 0.0
+        for p in range(n):
+            if state[p, PAIR_CANDIDATE] == 0:
+                continue
+            new = state[p, PAIR_VALID] == 0
+            if not new and exact[p] - reach * state[p, PAIR_AGE] > rest_above:
+                continue  # resting
+            taken = False
+            for i in range(k):
+                if pick[i] == p:
+                    taken = True
+                    break
+            if taken:
+                continue
+            if new:
+                key = gap[p]
+                better = not best_new or key < best_key
+            else:
+                # cycles since its distance began to matter (the end of its rest)
+                key = float(state[p, PAIR_AGE])
+                if reach > 0.0 and exact[p] > rest_above:
+                    key -= (exact[p] - rest_above) / reach
+                better = best < 0 or (not best_new and key > best_key)
+            if better:
+                best = p
+                best_new = new
+                best_key = key
+        if best < 0:
+            break
+        pick[k] = best
+        k += 1
+    return k
+
+
+@kernel(error_model="python")
+def clearance_gather(
+    dist, grad, state, horizon, grad_out, dist_out, which_out
+):  # pragma: no cover - compiled
+    """The active candidate pairs within ``horizon``, closest first (lower index on
+    ties), into the rows of ``grad_out``/``dist_out`` (their pair indices into
+    ``which_out``), as many as there are rows. Returns the number of rows filled."""
+    n = dist.shape[0]
+    last_d = -math.inf
+    last_p = -1
+    k = 0
+    while k < dist_out.shape[0] and k < which_out.shape[0]:
+        best = -1
+        best_d = math.inf
+        for p in range(n):
+            if state[p, PAIR_CANDIDATE] == 0 or state[p, PAIR_ACTIVE] == 0:
+                continue
+            d = dist[p]
+            if not d <= horizon or d > best_d or (d == best_d and best >= 0):
+                continue
+            if d < last_d or (d == last_d and p <= last_p):
+                continue
+            best = p
+            best_d = d
+        if best < 0:
+            break
+        dist_out[k] = best_d
         for j in range(6):
-            s += grad[k, j] * xi[j]
-        dist[k] += dt * s
+            grad_out[k, j] = grad[best, j]
+        which_out[k] = best
+        last_d = best_d
+        last_p = best
+        k += 1
+    return k
 
 
 @kernel(error_model="python")
 def clearance_frames(pose, exits, attach_local, fixed_local, attach, seg_len, fixed_pos,
-                     cable_rot, cable_pos):  # pragma: no cover - compiled
-    """Placements of the clearance bodies at ``pose``: the attachment points
+                     cable_rot, cable_pos, rot):  # pragma: no cover - compiled
+    """Placements of the clearance bodies at ``pose``: its rotation ``rot (3,3)`` (the
+    platform-fixed bodies'), the attachment points
     ``attach (6,3) = p + R·b``, the cables' lengths ``seg_len (6,)``, the
     platform-fixed bodies' centres ``fixed_pos (nf,3) = p + R·c`` and each cable's
     capsule frame (``cable_rot (6,3,3)``: z along exit → attachment, x = the
     normalised ``e × z`` with ``e = e_x`` unless z is within ~25° of it (then
     ``e_y``), y = z × x; ``cable_pos (6,3)``: the cable's midpoint). A cable
     shorter than 1e-9 m gets length 0 and no frame."""
+    for r in range(3):
+        for c in range(3):
+            rot[r, c] = pose[r, c]
     for i in range(6):
         for r in range(3):
             attach[i, r] = pose[r, 3] + (pose[r, 0] * attach_local[i, 0]
@@ -605,9 +745,9 @@ def clearance_frames(pose, exits, attach_local, fixed_local, attach, seg_len, fi
 
 
 @kernel(error_model="python")
-def clearance_gradient(w_obs, w_body, normal, cable, pose, attach, exits,
-                       out):  # pragma: no cover - compiled
-    """Twist gradient ``out (6,)`` of one pair's distance from its witness points
+def clearance_gradient(w_obs, w_body, normal, cable, pose, attach, exits, out,
+                       row):  # pragma: no cover - compiled
+    """Twist gradient ``out[row] (6,)`` of one pair's distance from its witness points
     (obstacle, body): the unit normal ``n`` from the obstacle's point to the body's
     (``normal`` when they coincide) and, for a platform-fixed body (``cable < 0``),
     ``(n, (w_body − p) × n)``; for cable ``cable``, whose exit point is fixed, the
@@ -636,10 +776,10 @@ def clearance_gradient(w_obs, w_body, normal, cable, pose, attach, exits,
         lx = attach[cable, 0] - pose[0, 3]
         ly = attach[cable, 1] - pose[1, 3]
         lz = attach[cable, 2] - pose[2, 3]
-    out[0] = scale * nx
-    out[1] = scale * ny
-    out[2] = scale * nz
-    out[3] = scale * (ly * nz - lz * ny)
-    out[4] = scale * (lz * nx - lx * nz)
-    out[5] = scale * (lx * ny - ly * nx)
+    out[row, 0] = scale * nx
+    out[row, 1] = scale * ny
+    out[row, 2] = scale * nz
+    out[row, 3] = scale * (ly * nz - lz * ny)
+    out[row, 4] = scale * (lz * nx - lx * nz)
+    out[row, 5] = scale * (lx * ny - ly * nx)
     return True

@@ -48,8 +48,9 @@ class ControllerSettings:
         tension_alarm_n: a load-cell or estimated tension beyond the limits by
             more than this stops motion toward it [N].
         fk_max_residual_m: forward kinematics residual above this is a fault [m].
-        clearance_every: recompute obstacle distances every this many cycles
-            (in between they are predicted from their gradients).
+        clearance_every: each close body–obstacle pair's distance is recomputed
+            about every this many cycles, the pairs spread over the cycles (in
+            between they are predicted from their gradients).
         clearance_m: clearance the QP keeps from obstacles [m]; in force mode the
             force-sensor plate may touch (the clearance of the platform body
             itself is then ``force_clearance_m``).
