@@ -215,7 +215,9 @@ class ClearanceModel:
             return 0
         t = self._all
         t.state.fill(0)
-        if self._discover(pose, t):
+        t.n_candidates = 0
+        t.n_candidates = self._discover(pose, t)
+        if t.n_candidates:
             self._place(pose)
             state = t.state
             for p in range(len(t.dist)):
@@ -249,21 +251,22 @@ class ClearanceModel:
         if not self.obstacles:
             return 0
         t = self._tracked
-        # distances above the band cannot make the QP's velocity damper bind in one
-        # cycle (γ·(d − d_safe) exceeds any approach), so pairs above it may rest
-        band = d_safe + self.reach_m / damper_gain
-        urgent = band + self.defer_margin_m
-        if cycle != t.next_cycle or cycle >= t.next_discovery:
-            if cycle != t.next_cycle:  # a gap: nothing predicted can be trusted
+        fresh = cycle != t.next_cycle
+        if fresh or cycle >= t.next_discovery:
+            if fresh:  # a gap: nothing predicted can be trusted
                 t.state.fill(0)
                 t.credit[0] = 0
-                urgent = math.inf
+                t.n_candidates = 0
             t.n_candidates = self._discover(pose, t)
             t.next_discovery = cycle + self.every
         t.next_cycle = cycle + 1
         if t.n_candidates == 0:
             return 0
+        # distances above the band cannot make the QP's velocity damper bind in one
+        # cycle (γ·(d − d_safe) exceeds any approach), so pairs above it may rest
+        band = d_safe + self.reach_m / damper_gain
         rest_above = band + self.defer_margin_m
+        urgent = math.inf if fresh else rest_above
         n = clearance_advance(t.dist, t.exact, t.grad, t.gap, t.state, xi, self.period_s,
                               self.every, self.reach_m, rest_above, urgent, t.pick, t.credit)
         if n:
@@ -287,6 +290,8 @@ class ClearanceModel:
         # against each obstacle's bounding box; most cycles end here
         if crane_box_gap(pose, self.crane.base_points, self.crane.platform_points,
                          self._platform_reach, self._obs_lo, self._obs_hi) > self.horizon_m:
+            if t.n_candidates == 0:
+                return 0  # (and none before: nothing to drop)
             body_gap.fill(math.inf)
         else:
             # broad phase (compiled): spheres covering each body (cables as CABLE_SPHERES
