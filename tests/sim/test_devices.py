@@ -91,6 +91,35 @@ def test_scripted_operator_plays_its_timeline() -> None:
         r.axes[0] = 1.0  # read-only
 
 
+@pytest.mark.parametrize("period, timeout", [(0.01, 0.25), (0.05, 0.03), (0.0, 0.25)])
+def test_scripted_operator_reused_readings_are_what_a_lookup_gives(period: float,
+                                                                     timeout: float) -> None:
+    """Consecutive reads reuse the last reading between its changes (a step, a packet,
+    turning stale): over a dense sweep, with reads on and beside every change, each
+    read equals a fresh device's read at the same time."""
+    steps = [(0.2, AX, {1}), (0.45, -AX, ()), (0.5, -AX, {3}), (0.61, None, ()),
+             (0.9, np.zeros(6), ())]
+    clock = SimulatedClock()
+    op = ScriptedOperatorInput(steps, clock, timeout_s=timeout, packet_period_s=period)
+    edges = [t for t, _a, _b in steps] + [0.61 + timeout]
+    if period > 0:
+        edges += [t + n * period for t, _a, _b in steps for n in range(1, 30)]
+        edges += [t + n * period + timeout for t, _a, _b in steps for n in range(30)]
+    times = sorted(set(np.arange(0.0, 1.3, 0.0007).tolist()
+                       + [e + d for e in edges for d in (-1e-12, 0.0, 1e-12)]))
+    hits = 0
+    for t in times:
+        clock = SimulatedClock(start_s=t)
+        fresh = ScriptedOperatorInput(steps, clock, timeout_s=timeout, packet_period_s=period)
+        op.clock = clock
+        before = op._cache
+        r, want = op.read(), fresh.read()
+        hits += r is before
+        assert (r.t_s, r.buttons, r.stale) == (want.t_s, want.buttons, want.stale), t
+        np.testing.assert_array_equal(r.axes, want.axes)
+    assert hits > (len(times) // 2 if period > 0 else -1)
+
+
 def test_scripted_operator_packet_period_and_records() -> None:
     clock = SimulatedClock()
     op = ScriptedOperatorInput.from_records(

@@ -29,6 +29,9 @@ from robocrane.errors import RobocraneError
 
 DEFAULT_TIMEOUT_S = 0.25
 """Input older than this is stale (matches the default hardware profile) [s]."""
+CACHE_GUARD_S = 1e-9
+"""Reads this close to a change of the reading (a step, a packet, turning stale)
+look it up instead of reusing the last one [s]."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -135,6 +138,11 @@ class ScriptedOperatorInput:
         self._last_live = last_live
         self._cache_key: tuple[int, float, bool] | None = None
         self._cache = OperatorInput.idle(-math.inf)
+        # script times strictly between these read the cached reading without the
+        # lookup below (the bounds sit CACHE_GUARD_S inside the reading's own interval,
+        # so a read near an edge takes the lookup and gets exactly what it computes)
+        self._cache_lo = math.inf
+        self._cache_hi = -math.inf
 
     @classmethod
     def from_records(
@@ -156,6 +164,19 @@ class ScriptedOperatorInput:
             steps.append(_step(r["t_s"], axes, r.get("buttons", ()), f"script step {i}"))
         return cls(steps, clock, **kwargs)
 
+    def _cache_interval(self, k: int, rel: float, packet_rel: float, stale: bool) -> None:
+        """Where the reading just computed for step ``k`` at script time ``rel`` holds:
+        until the next step, the next packet, or the reading turning stale."""
+        if self.packet_period_s <= 0.0:  # every read is a new packet
+            self._cache_lo, self._cache_hi = math.inf, -math.inf
+            return
+        hi = self._times[k + 1] if k + 1 < len(self._times) else math.inf
+        hi = min(hi, packet_rel + self.packet_period_s)
+        if not stale:
+            hi = min(hi, packet_rel + self.timeout_s)
+        self._cache_lo = packet_rel + CACHE_GUARD_S
+        self._cache_hi = hi - CACHE_GUARD_S
+
     @property
     def end_s(self) -> float:
         """Start time of the last step [s] (``-inf`` for an empty script)."""
@@ -165,6 +186,8 @@ class ScriptedOperatorInput:
         """The script's state at the clock's current time."""
         now = self.clock.now()
         rel = now - self.origin_s
+        if self._cache_lo < rel < self._cache_hi:
+            return self._cache
         k = bisect.bisect_right(self._times, rel) - 1
         if k < 0:
             return OperatorInput.idle(-math.inf, stale=True)
@@ -179,7 +202,9 @@ class ScriptedOperatorInput:
             if key != self._cache_key:  # a new packet (readings are immutable: reuse them)
                 self._cache_key = key
                 self._cache = _reading(t_packet, step.axes, step.buttons, stale)
+            self._cache_interval(k, rel, t_packet - self.origin_s, stale)
             return self._cache
+        self._cache_lo, self._cache_hi = math.inf, -math.inf
         # dropout: the last packet was sent when the dropout began
         live = self._last_live[k]
         t_last = self.origin_s + step.t_s
