@@ -4,6 +4,10 @@
   the simulated crane's interfaces: median and p99 per stage and in total,
   beside the same cycle with a naive per-cycle ``qpsolvers.solve_qp(...,
   solver="osqp")`` rebuild (the baseline, measured in the same run);
+* the same cycle just above the work table (the platform pressed down onto the
+  clearance margin, then sliding along it), where the obstacle distances are
+  tracked: median and p99 of the total and of the qp stage (which includes the
+  clearance), with the share of cycles whose QP had clearance rows;
 * the solver comparison over QPs recorded from a simulated run (deterministic:
   seeded simulation, same script): per backend the solve time, the largest
   constraint violation and the objective's gap to the best backend.
@@ -21,6 +25,7 @@ import numpy as np
 
 from robocrane.bench import percentile_row
 from robocrane.control.controller import STAGES, Controller
+from robocrane.control.qp import GROUPS
 from robocrane.control.solvers import (
     BACKENDS,
     DEFAULT_SOLVER,
@@ -39,6 +44,38 @@ SCRIPT = [
     (2.0, "input", [0.0, 0.0, 0.0, 0.0, 0.4, 0.0]),
     (2.8, "input", [0.0] * 6),
 ]
+
+
+NEAR_START = (0.6, -0.3, 4.77, 0.0, 0.0, 0.0)
+"""Start of the near-obstacle case: about 8 cm above the work table (x, y, z, rpy)."""
+NEAR_SCRIPT = [
+    (0.0, "button", "servo"),
+    (0.05, "input", [0.2, -0.1, 1.0, 0.0, 0.0, 0.2]),  # down onto the clearance margin
+    (1.5, "input", [0.5, 0.3, 0.3, 0.0, 0.0, -0.3]),  # sliding along it, turning
+    (2.3, "input", [-0.5, 0.3, 0.2, 0.2, 0.0, 0.0]),
+]
+
+
+def _run_near(seconds: float) -> tuple[Any, float]:
+    """The near-obstacle case; returns the trace and the share of cycles with rows."""
+    from robocrane.control.simulate import simulate
+    from robocrane.poses import pose_from_xyzrpy
+
+    rows: list[int] = []
+
+    def hook(ctl: Controller) -> None:
+        track = ctl.clearance.track
+
+        def counted(*args: Any) -> int:
+            n = track(*args)
+            rows.append(n)
+            return n
+
+        ctl.clearance.track = counted  # type: ignore[method-assign,assignment]
+
+    tr = simulate("nist-large", NEAR_SCRIPT, duration_s=seconds, payload_mass=200.0,
+                  start_pose=pose_from_xyzrpy(*NEAR_START), on_controller=hook)
+    return tr, float(np.mean(np.array(rows) > 0)) if rows else 0.0
 
 
 def _run(seconds: float, solver: Any, record: bool = False) -> tuple[Any, list[Any]]:
@@ -105,8 +142,11 @@ def compare_solvers(qps: list[Any]) -> list[dict[str, Any]]:
     return rows
 
 
-def run(quick: bool = False) -> list[dict[str, Any]]:
-    seconds = 1.5 if quick else 3.0
+def run(quick: bool = False, seconds: float | None = None) -> list[dict[str, Any]]:
+    """The rows of ``robocrane bench control``; ``seconds``: simulated time per run
+    (default 3 s, 1.5 s with ``quick``)."""
+    if seconds is None:
+        seconds = 1.5 if quick else 3.0
     # the timed run records nothing: copying the five QP arrays every cycle (for the solver
     # comparison) is not part of the cycle; the seeded simulation repeats the same QPs in
     # a second, recording run
@@ -126,6 +166,15 @@ def run(quick: bool = False) -> list[dict[str, Any]]:
             row = percentile_row(f"control cycle stage: {stage}", timings[:, i], "us",
                                  btimes[:, i] if stage == "qp" else None)
         rows.append(row)
+    near, share = _run_near(seconds)
+    t_near = near.status.timings_s[near.t > 0.1]
+    active = float(np.mean((near.status.active[near.t > 0.1] >> GROUPS.index("clearance")) & 1))
+    note = (f"above the work table: {share:.0%} of cycles with clearance rows, the clearance "
+            f"constraint active in {active:.0%}")
+    rows.append(percentile_row("near obstacles: control cycle total", t_near[:, -1], "us",
+                               note=note))
+    rows.append(percentile_row("near obstacles: stage qp (with the clearance)",
+                               t_near[:, STAGES.index("qp")], "us"))
     rows.extend(compare_solvers(qps[:: 2 if quick else 1]))
     return rows
 
