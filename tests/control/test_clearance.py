@@ -77,6 +77,7 @@ def test_gather_orders_closest_first_with_ties_by_index_and_drops_the_rest() -> 
     dist[:] = [0.3, 0.1, 0.3, 0.7, 0.05, math.inf, 0.2]
     grad[:, 0] = np.arange(7)
     state[:, kernels.PAIR_CANDIDATE] = [1, 1, 1, 1, 1, 1, 1]
+    state[:, kernels.PAIR_VALID] = [1, 1, 1, 1, 1, 1, 1]
     state[:, kernels.PAIR_ACTIVE] = [1, 1, 1, 1, 1, 1, 0]
     g_out, d_out, which = np.zeros((4, 6)), np.zeros(4), np.zeros(7, dtype=np.int64)
     k = kernels.clearance_gather(dist, grad, state, 0.5, g_out, d_out, which)
@@ -88,6 +89,28 @@ def test_gather_orders_closest_first_with_ties_by_index_and_drops_the_rest() -> 
     k = kernels.clearance_gather(dist, grad, state, 0.5, np.zeros((ROWS, 6)), np.zeros(ROWS),
                                  which)
     assert k == 4  # fewer pairs than rows
+
+
+def test_discover_forgets_a_pair_that_leaves_the_horizon() -> None:
+    """A pair that drops out and comes back has no distance (and fills no row) until it
+    is evaluated again."""
+    dist, grad, gap, state, _pick = _table(4)
+    state[:, kernels.PAIR_CANDIDATE] = 1
+    state[:, kernels.PAIR_VALID] = 1
+    state[:, kernels.PAIR_ACTIVE] = 1
+    dist[:] = [0.1, 0.2, 0.3, 0.4]
+    body_gap = np.array([[0.05, 0.9], [0.1, 0.2]])  # pair 1 beyond the horizon
+    assert kernels.clearance_discover(body_gap, 0.5, gap, state) == 3
+    np.testing.assert_array_equal(state[:, kernels.PAIR_CANDIDATE], [1, 0, 1, 1])
+    np.testing.assert_array_equal(state[:, kernels.PAIR_VALID], [1, 0, 1, 1])
+    body_gap[0, 1] = 0.3  # back
+    assert kernels.clearance_discover(body_gap, 0.5, gap, state) == 4
+    np.testing.assert_array_equal(state[:, kernels.PAIR_VALID], [1, 0, 1, 1])
+    np.testing.assert_array_equal(state[:, kernels.PAIR_ACTIVE], [1, 0, 1, 1])
+    np.testing.assert_array_equal(gap, [0.05, 0.3, 0.1, 0.2])
+    which = np.zeros(4, dtype=np.int64)
+    k = kernels.clearance_gather(dist, grad, state, 0.5, np.zeros((4, 6)), np.zeros(4), which)
+    assert k == 3 and 1 not in which[:k].tolist()
 
 
 def _model(crane: Crane, every: int) -> ClearanceModel:

@@ -571,10 +571,12 @@ def clearance_discover(body_gap, horizon, gap, state):  # pragma: no cover - com
                 if state[p, PAIR_CANDIDATE] == 0:
                     state[p, PAIR_CANDIDATE] = 1
                     state[p, PAIR_VALID] = 0
+                    state[p, PAIR_ACTIVE] = 0
                 n += 1
             else:
                 state[p, PAIR_CANDIDATE] = 0
                 state[p, PAIR_VALID] = 0
+                state[p, PAIR_ACTIVE] = 0
     return n
 
 
@@ -670,7 +672,8 @@ def clearance_gather(
         best = -1
         best_d = math.inf
         for p in range(n):
-            if state[p, PAIR_CANDIDATE] == 0 or state[p, PAIR_ACTIVE] == 0:
+            if (state[p, PAIR_CANDIDATE] == 0 or state[p, PAIR_VALID] == 0
+                    or state[p, PAIR_ACTIVE] == 0):
                 continue
             d = dist[p]
             if not d <= horizon or d > best_d or (d == best_d and best >= 0):
