@@ -263,3 +263,47 @@ def test_sim_devices_satisfy_the_protocols(large: Crane) -> None:
                                            k.MODE_VELOCITY_PROFILE, k.MODE_TORQUE, k.MODE_HALT]
     assert int(DriveFault.FOLLOWING_ERROR) == k.FAULT_FOLLOWING
     assert int(DriveFault.AMPLIFIER) == k.FAULT_AMPLIFIER
+
+
+WARM_CHECK = """
+import numpy as np
+from robocrane.devices.interfaces import DriveStatus
+from robocrane.model import load_crane
+from robocrane.sim import SimulatedCrane, boards
+handlers = [boards.enable, boards.disable, boards.read_counts, boards.command_position,
+            boards.command_velocity, boards.select_torque_path, boards.write_torques,
+            boards.halt_all, boards.status_at, boards.analog_read]
+sim = SimulatedCrane(load_crane("nist-large"))
+before = [len(h.signatures) for h in handlers]
+d = sim.drives
+counts = np.zeros(6, dtype=np.int64)
+d.read_counts(counts)
+d.status(DriveStatus())
+d.enable()
+d.command_position(counts, np.ones(6), np.ones(6))
+d.command_velocity(np.zeros(6), np.ones(6))
+d.command_velocity_profile(np.zeros(6), np.ones(6))
+d.select_torque_path()
+sim.torque_output.write_torques(np.zeros(6))
+d.halt_all()
+d.disable()
+sim.analog.read(np.zeros(16))
+after = [len(h.signatures) for h in handlers]
+assert min(before) >= 1 and before == after, (before, after)
+"""
+
+
+def test_board_handlers_are_loaded_before_their_first_call() -> None:
+    """In a fresh process, building the simulated crane loads every board handler for
+    the types the devices' callers use: no call compiles or loads one (milliseconds,
+    e.g. inside the control cycle that stops the crane)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    src = str(Path(__file__).resolve().parents[2] / "src")
+    env = dict(os.environ, PYTHONPATH=src + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    done = subprocess.run([sys.executable, "-c", WARM_CHECK], env=env, capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]

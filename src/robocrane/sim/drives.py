@@ -20,8 +20,15 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numba import typeof
 
-from robocrane.devices.interfaces import N_DRIVES, DriveStatus, FloatArray, IntArray
+from robocrane.devices.interfaces import (
+    N_ANALOG_CHANNELS,
+    N_DRIVES,
+    DriveStatus,
+    FloatArray,
+    IntArray,
+)
 from robocrane.errors import RobocraneError
 from robocrane.sim import boards
 
@@ -39,6 +46,25 @@ def _vector(x: object, name: str, dtype: type = np.float64) -> np.ndarray:
     if a.shape != (N_DRIVES,):
         raise RobocraneError(f"{name} must have shape (6,), got {a.shape}")
     return a
+
+
+def warm_handlers(meta: np.ndarray) -> None:
+    """Load (or compile) every board handler the simulated devices call, for the
+    argument types a controller hands them, now: numba would otherwise load each on
+    its first call — a few milliseconds inside a control cycle, e.g. the first stop's
+    ``halt_all``."""
+    m = typeof(meta)
+    f = typeof(np.zeros(N_DRIVES))
+    i = typeof(np.zeros(N_DRIVES, dtype=np.int64))
+    for handler, sig in (
+            (boards.enable, (m, f, f)), (boards.disable, (m,)), (boards.read_counts, (m, i)),
+            (boards.command_position, (m, i, f, f)),
+            (boards.command_velocity, (m, f, f, typeof(True))),
+            (boards.select_torque_path, (m,)), (boards.write_torques, (m, f)),
+            (boards.halt_all, (m, f, typeof(0.0))), (boards.status_at, (m, i)),
+            (boards.analog_read, (typeof(np.zeros(N_ANALOG_CHANNELS)),
+                                  typeof(np.zeros((4, N_ANALOG_CHANNELS))), i, m))):
+        handler.compile(sig)
 
 
 class _Checked:
@@ -80,6 +106,7 @@ class SimWinchDrives:
         limits = [plant.default_limits_counts(i) for i in range(N_DRIVES)]
         self._vmax_default = np.array([v for v, _ in limits])
         self._amax_default = np.array([a for _, a in limits])
+        warm_handlers(self._meta)
 
     @property
     def counter_bits(self) -> int:
