@@ -64,3 +64,39 @@ def test_cycle_allocates_little_and_retains_nothing(near_obstacle: bool) -> None
     # sleep_until, outside the measurement)
     assert np.median(peaks) < TRANSIENT_BUDGET_B, np.median(peaks)
     assert retained < 16 * 1024, retained  # 1000 cycles keep nothing
+
+
+RARE_PATHS = """
+from robocrane.control import kernels
+from robocrane.control.compensation import compensation_torques
+from robocrane.control.settings import ControllerSettings
+from robocrane.control.simulate import simulate
+fns = [kernels.tension_state, kernels.check_step, compensation_torques,
+       kernels.setpoint_counts]
+loaded = []
+hook = lambda ctl: loaded.append([len(f.signatures) for f in fns])
+stiff = [(0.0, "button", "servo"), (0.05, "button", "stiffness"),
+         (0.1, "input", [0.3, 0.0, 0.0, 0.0, 0.0, 0.0])]
+tr = simulate("nist-large", stiff, duration_s=0.3, payload_mass=100.0, on_controller=hook)
+assert "stiffness" in tr.mode, set(tr.mode)
+torque = [(0.0, "button", "servo"), (0.05, "input", [0.3, 0.0, 0.0, 0.0, 0.0, 0.0])]
+simulate("nist-large", torque, duration_s=0.2, payload_mass=100.0,
+         settings=ControllerSettings(output="torque"), on_controller=hook)
+after = [len(f.signatures) for f in fns]
+assert min(loaded[0]) >= 1 and loaded[0] == after, (loaded, after)
+"""
+
+
+def test_the_rarer_paths_kernels_are_loaded_before_the_loop() -> None:
+    """In a fresh process, the controller loads the kernels of the stiffness mode and the
+    torque output when it is built: entering those modes compiles or loads nothing."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    src = str(Path(__file__).resolve().parents[2] / "src")
+    env = dict(os.environ, PYTHONPATH=src + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    done = subprocess.run([sys.executable, "-c", RARE_PATHS], env=env, capture_output=True,
+                          text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]

@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numba import typeof
 from numpy.typing import NDArray
 
 from robocrane.control import cycle, kernels
@@ -311,9 +312,38 @@ class Controller:
         self._check_stage = cycle.entry_point(cycle.check_stage, fb, ib, False)
         self._output_stage = cycle.entry_point(cycle.output_stage, fb, ib)
         self._damper_gain = s.qp.damper_gain
+        self._load_kernels()
         self._started = False
 
     # -- construction ------------------------------------------------------------
+    def _load_kernels(self) -> None:
+        """Load (or compile) the kernels of the cycle's rarer paths now — the torque
+        output, the stiffness mode, set-points from other lengths — for the arguments
+        those paths pass: numba loads each on its first call otherwise, milliseconds
+        inside the cycle that first takes the path."""
+        c = self.crane
+        s = self.settings
+        calls: tuple[tuple[Any, tuple[Any, ...]], ...] = (
+            (kernels.tension_state, (
+                self.pose_cmd, c.base_points, c.platform_points, c.gravity, self.masses,
+                self.coms, self.extra, self.w_mat, self.lengths_cmd, self.tens_des, self.j_t,
+                self.ws_state)),
+            (kernels.check_step, (
+                self.pose_ref, self.xi_des, self.dt, c.base_points, c.platform_points,
+                c.gravity, self.masses, self.coms, self.extra, c.cables.t_min_n,
+                c.cables.t_max_n, self.plane_n, self.plane_d, c.safety.min_plane_distance_m,
+                s.max_halvings, self.pose_next, self.tensions_next, self.ws_check)),
+            (compensation_torques, (
+                self.tens_des, self.lspeed_meas, self.lspeed_cmd, self.w_radius, self.w_ratio,
+                self.w_inertia, self.coulomb, self.viscous, OMEGA_EPS_RAD_S, self.w_limit,
+                self.torques)),
+            (kernels.setpoint_counts, (
+                self.lengths_meas, self.home_lengths, self.cpm, self.bits,
+                self.setpoint_counts)),
+        )
+        for fn, args in calls:
+            fn.compile(tuple(typeof(a) for a in args))
+
     def _alloc(self) -> None:
         pk = self.pack
         z6 = lambda: np.zeros(6)  # noqa: E731
