@@ -32,7 +32,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numba import typeof
 from numpy.typing import NDArray
 
 from robocrane.control import cycle, kernels
@@ -342,7 +341,7 @@ class Controller:
                 self.setpoint_counts)),
         )
         for fn, args in calls:
-            fn.compile(tuple(typeof(a) for a in args))
+            cycle.entry_point(fn, *args)
 
     def _alloc(self) -> None:
         pk = self.pack
