@@ -256,7 +256,10 @@ class Controller:
             gi.settings = pk.f("gi_settings", gi.settings)
         self._x = pk.f("x")
         self.weights = pk.f("weights", s.qp.tracking)
-        self.profiles = WinchProfiles(crane, self.dt, position=pk.f("sp_position"))
+        # (its targets: the check stage's lengths_next and lspeed_target, bound once)
+        self.profiles = WinchProfiles(crane, self.dt, state=pk.f("sp_state"),
+                                      targets=(pk.f("lengths_next"), pk.f("lspeed_target")),
+                                      backend=s.profile_backend)
         payload_half = None if payload_size is None else np.asarray(payload_size, float) / 2.0
         if payload_half is not None and (payload_half.shape != (3,) or
                                          not np.all(payload_half > 0)):
@@ -569,8 +572,9 @@ class Controller:
         st.active = active
         t5 = clock()
         tm[4] = t5 - t4
-        # 6. shape (lengths_next: the checked pose's cable lengths, from finish_step)
-        if self.profiles.update_snapped(self.lengths_next, self._lspeed_target) == PROFILE_ERROR:
+        # 6. shape: towards lengths_next (the checked pose's cable lengths, from finish_step)
+        # and lspeed_target (the snapped cable speeds), the generator's bound targets
+        if self.profiles.advance() == PROFILE_ERROR:
             self._fault("profile generator rejected its input")
             self._output_halt()
             return

@@ -76,8 +76,8 @@ F_FIELDS: tuple[tuple[str, tuple[int, ...]], ...] = (
     # check
     ("pose_next", (4, 4)), ("tensions_next", (6,)), ("ws_check", (120,)), ("lspeed_cmd", (6,)),
     ("lengths_next", (6,)), ("step_info", (4,)), ("lspeed_target", (6,)),
-    # output
-    ("sp_position", (6,)),
+    # shape and output (the profile generator's set-point state, profiles.STATE_SIZE)
+    ("sp_state", (19,)),
 )
 I_FIELDS: tuple[tuple[str, tuple[int, ...]], ...] = (
     ("iscalars", (len(ISCALARS),)), ("raw_counts", (6,)), ("last_raw", (6,)),
@@ -159,7 +159,7 @@ _LS_CMD = F_OFFSETS["lspeed_cmd"]
 _L_NEXT = F_OFFSETS["lengths_next"]
 _STEP_INFO = F_OFFSETS["step_info"]
 _LS_TARGET = F_OFFSETS["lspeed_target"]
-_SP_POS = F_OFFSETS["sp_position"]
+_SP_POS = F_OFFSETS["sp_state"]  # (its first six: the set-point positions)
 _NV = N_VARS
 _NR = N_ROWS
 _NB = N_VARS + N_ROWS

@@ -8,6 +8,12 @@ platform its direction — and this module returns the first cycle of it as
 the set-points for the drives. Limits come from the model (cable speed,
 acceleration, jerk). ruckig's free version enforces no position limits and in
 velocity mode ignores the velocity limit: those are the QP's job.
+
+Two backends compute the same profiles, bit for bit: ruckig's Python binding
+(``python``) and the shim of :mod:`robocrane.control.ruckig_native`
+(``native``), ruckig compiled from its own sources and called without Python
+lists in between — in the control cycle it costs several microseconds less.
+``auto`` takes the native one when it is built.
 """
 
 from __future__ import annotations
@@ -18,7 +24,9 @@ import numpy as np
 from numpy.typing import NDArray
 from ruckig import InputParameter, OutputParameter, Result, Ruckig, RuckigError, Synchronization
 
+from robocrane.control import ruckig_native
 from robocrane.crane import Crane
+from robocrane.errors import RobocraneError
 
 FloatArray = NDArray[np.float64]
 
@@ -29,6 +37,13 @@ rejects some motions of ~1e-15 m/s) [m/s]."""
 PROFILE_OK = 0
 PROFILE_FINISHED = 1
 PROFILE_ERROR = 2
+
+STATE_SIZE = 19
+"""Set-point state: position [0, 6), velocity [6, 12), acceleration [12, 18) and the
+last calculation's duration [µs] at 18."""
+
+BACKENDS = ("auto", "native", "python")
+"""Profile generator backends (see the module docstring)."""
 
 _SIX = struct.Struct("=6d")
 """Six native float64 (the set-point arrays' bytes)."""
@@ -43,35 +58,83 @@ class WinchProfiles:
     Args:
         crane: supplies the cable speed, acceleration and jerk limits.
         dt: control period [s].
+        state: optional C-contiguous float64 ``(STATE_SIZE,)`` storage for the
+            set-points (e.g. a view into the controller's packed state).
+        targets: optional C-contiguous float64 ``(6,)`` arrays (target lengths,
+            target speeds) that :meth:`advance` reads; by default its own, which
+            :meth:`update` fills.
+        backend: ``auto``, ``native`` or ``python`` (see the module docstring).
+
+    Raises:
+        RobocraneError: ``backend="native"`` and the shim is not built, or a bad
+            backend name or storage.
     """
 
-    def __init__(self, crane: Crane, dt: float, position: FloatArray | None = None) -> None:
-        """``position``: optional C-contiguous float64 ``(6,)`` storage for the set-points
-        (e.g. a view into the controller's packed state)."""
+    def __init__(self, crane: Crane, dt: float, state: FloatArray | None = None,
+                 targets: tuple[FloatArray, FloatArray] | None = None,
+                 backend: str = "auto") -> None:
         lim = crane.limits
         assert lim is not None  # validated by the controller's constructor
+        if backend not in BACKENDS:
+            raise RobocraneError(f"profile backend must be one of {', '.join(BACKENDS)}, "
+                                 f"got {backend!r}")
         self.dt = float(dt)
+        self._state = np.zeros(STATE_SIZE) if state is None else state
+        if targets is None:
+            targets = (np.zeros(6), np.zeros(6))
+        for a, shape in ((self._state, (STATE_SIZE,)), (targets[0], (6,)), (targets[1], (6,))):
+            if (type(a) is not np.ndarray or a.dtype != np.float64 or a.shape != shape
+                    or not a.flags.c_contiguous or not a.flags.writeable):
+                raise RobocraneError(f"profile storage must be writeable C-contiguous float64 "
+                                     f"arrays of shape {shape}")
+        self._state[:] = 0.0
+        self.target_position, self.target_velocity = targets
+        self.position = self._state[0:6]
+        self._velocity = self._state[6:12]
+        self._acceleration = self._state[12:18]
+        limits = (lim.cable_speed_m_s, lim.cable_accel_m_s2, lim.cable_jerk_m_s3)
+        native = None if backend == "python" else ruckig_native.load()
+        if backend == "native" and native is None:
+            raise RobocraneError("profile backend native: the ruckig shim is not built for "
+                                 f"this environment (robocrane native build; expected "
+                                 f"{ruckig_native.library_path()})")
+        self._native = native
+        self._handle = None
+        # (python backend: velocity, acceleration and the duration are copied out of
+        # ruckig only when asked for — the position output needs none of them)
+        self._fresh = False
+        self._limits = np.array(limits)
+        # the compiled call: one argument (the handle), the arrays bound at creation
+        if native is not None:
+            self.backend = "native"
+            self._handle = native.create(self.dt, self._limits.ctypes.data,
+                                         self.target_position.ctypes.data,
+                                         self.target_velocity.ctypes.data,
+                                         self._state.ctypes.data)
+            if not self._handle:
+                raise RobocraneError("the native ruckig shim could not create a generator")
+            self._native_update = native.update
+            return
+        self.backend = "python"
         self._otg = Ruckig(6, self.dt)
         self._inp = InputParameter(6)
         self._out = OutputParameter(6)
-        self._inp.max_velocity = [lim.cable_speed_m_s] * 6
-        self._inp.max_acceleration = [lim.cable_accel_m_s2] * 6
-        self._inp.max_jerk = [lim.cable_jerk_m_s3] * 6
+        self._inp.max_velocity = [limits[0]] * 6
+        self._inp.max_acceleration = [limits[1]] * 6
+        self._inp.max_jerk = [limits[2]] * 6
         self._inp.synchronization = Synchronization.Phase
-        self.position = np.zeros(6) if position is None else position
-        self.position[:] = 0.0
-        self._velocity = np.zeros(6)
-        self._acceleration = np.zeros(6)
         # ruckig hands its outputs over as lists: packing them straight into the arrays'
         # bytes is several times cheaper than numpy's conversion of a list
         self._pos_bytes = memoryview(self.position.data).cast("B")
         self._pos_view = self._pos_bytes.cast("d")
         self._vel_bytes = memoryview(self._velocity.data).cast("B")
         self._acc_bytes = memoryview(self._acceleration.data).cast("B")
-        # velocity and acceleration are copied out of ruckig only when asked for (the
-        # position output needs neither)
-        self._fresh = False
-        self.calculation_us = 0.0
+
+    def __del__(self) -> None:
+        handle = getattr(self, "_handle", None)
+        if handle:
+            self._handle = None
+            self._native.destroy(handle)  # type: ignore[union-attr]
 
     @property
     def velocity(self) -> FloatArray:
@@ -87,9 +150,18 @@ class WinchProfiles:
             self._copy_out()
         return self._acceleration
 
+    @property
+    def calculation_us(self) -> float:
+        """ruckig's own duration of the last calculation [µs]."""
+        if self._fresh:
+            self._copy_out()
+        return float(self._state[18])
+
     def _copy_out(self) -> None:
-        _SIX.pack_into(self._vel_bytes, 0, *self._out.new_velocity)
-        _SIX.pack_into(self._acc_bytes, 0, *self._out.new_acceleration)
+        out = self._out
+        _SIX.pack_into(self._vel_bytes, 0, *out.new_velocity)
+        _SIX.pack_into(self._acc_bytes, 0, *out.new_acceleration)
+        self._state[18] = out.calculation_duration
         self._fresh = False
 
     def reset(self, lengths: FloatArray) -> None:
@@ -97,28 +169,37 @@ class WinchProfiles:
         self.position[:] = lengths
         self._velocity[:] = 0.0
         self._acceleration[:] = 0.0
+        if self._handle is not None:
+            self._native.reset(self._handle)  # type: ignore[union-attr]
+            return
         self._fresh = False
         self._inp.current_position = self.position.tolist()
         self._inp.current_velocity = [0.0] * 6
         self._inp.current_acceleration = [0.0] * 6
 
     def update(self, target_position: FloatArray, target_velocity: FloatArray) -> int:
-        """Advance one cycle towards the target state; set-points land in :attr:`position`.
+        """Set the targets (speeds below :data:`SNAP_M_S` snapped to zero) and
+        :meth:`advance` one cycle towards them."""
+        self.target_position[:] = target_position
+        v = self.target_velocity
+        v[:] = target_velocity
+        v[np.abs(v) < SNAP_M_S] = 0.0
+        return self.advance()
+
+    def advance(self) -> int:
+        """One cycle towards the target arrays' current contents (target speeds already
+        snapped to zero below :data:`SNAP_M_S`: the controller's check stage does it in
+        compiled code); set-points land in :attr:`position`.
 
         Returns:
             ``PROFILE_OK``, ``PROFILE_FINISHED`` (target reached) or
             ``PROFILE_ERROR`` (ruckig rejected the input; the set-points hold).
         """
-        return self._update(target_position.tolist(),
-                            [0.0 if abs(v) < SNAP_M_S else v for v in target_velocity.tolist()])
-
-    def update_snapped(self, target_position: FloatArray, target_velocity: FloatArray) -> int:
-        """:meth:`update` for target speeds already snapped to zero below :data:`SNAP_M_S`
-        (the controller's check stage does it in compiled code)."""
-        # (the cycle's path: :meth:`_update` written out in this one frame)
+        if self._handle is not None:
+            return self._native_update(self._handle)
         inp = self._inp
-        inp.target_position = target_position.tolist()
-        inp.target_velocity = target_velocity.tolist()
+        inp.target_position = self.target_position.tolist()
+        inp.target_velocity = self.target_velocity.tolist()
         out = self._out
         try:
             res = self._otg.update(inp, out)
@@ -130,21 +211,8 @@ class WinchProfiles:
         pv = self._pos_view
         pv[0], pv[1], pv[2], pv[3], pv[4], pv[5] = out.new_position
         self._fresh = True
-        self.calculation_us = out.calculation_duration
         out.pass_to_input(inp)
         return PROFILE_FINISHED if res is _FINISHED else PROFILE_OK
-
-    def _update(self, target_position: list[float], target_velocity: list[float]) -> int:
-        inp = self._inp
-        inp.target_position = target_position
-        inp.target_velocity = target_velocity
-        try:
-            res = self._otg.update(inp, self._out)
-        except RuckigError:
-            res = Result.Error
-        if res is not _WORKING and res is not _FINISHED:
-            return self._time_synchronised(inp, res)
-        return self._accept(res)
 
     def _time_synchronised(self, inp: InputParameter, res: Result) -> int:
         """Phase synchronisation can fail on degenerate (near-zero) motions: fall back to
@@ -158,13 +226,8 @@ class WinchProfiles:
             inp.synchronization = Synchronization.Phase
         if res is not _WORKING and res is not _FINISHED:
             return PROFILE_ERROR
-        return self._accept(res)
-
-    def _accept(self, res: Result) -> int:
-        """Take the new state: set-points out, ruckig's output becomes its next input."""
         out = self._out
         _SIX.pack_into(self._pos_bytes, 0, *out.new_position)
         self._fresh = True
-        self.calculation_us = out.calculation_duration
-        out.pass_to_input(self._inp)
+        out.pass_to_input(inp)
         return PROFILE_FINISHED if res is _FINISHED else PROFILE_OK
