@@ -24,7 +24,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any, TypeVar, cast
 
-from numba import njit
+from numba import njit, typeof
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -34,3 +34,16 @@ def kernel(**options: Any) -> Callable[[F], F]:
     settings: dict[str, Any] = {"cache": True, "error_model": "numpy", "_nrt": False}
     settings.update(options)
     return cast(Callable[[F], F], njit(**settings))
+
+
+def entry_point(dispatcher: Any, *args: Any) -> Callable[..., Any]:
+    """The compiled entry point of ``dispatcher`` for the types of ``args`` (loaded from
+    numba's cache or compiled now).
+
+    Calling it skips numba's per-call type dispatch (~0.3 µs on the target machine),
+    but it converts its arguments to exactly those types without checking them: only
+    for calls whose arguments always have them (buffers the caller owns, Python
+    scalars, arrays checked once and known by identity); arrays of another dtype or
+    layout would be misread.
+    """
+    return cast(Callable[..., Any], dispatcher.compile(tuple(typeof(a) for a in args)))

@@ -221,14 +221,29 @@ def test_controller_runs_the_same_with_either_backend(native_lib) -> None:
     crane = load_crane("nist-large")
     base = settings_from_profile(load_hw_profile(), crane)
     traces = {}
-    for backend in ("python", "native"):
-        used: list[str] = []
-        traces[backend] = simulate(
+    for run in ("python", "native", "native-split"):
+        backend = run.split("-")[0]
+        split = run.endswith("split")
+        used: list[tuple[str, bool]] = []
+
+        def hook(c, u=used, split=split):  # type: ignore[no-untyped-def]
+            u.append((c.profiles.backend, c._finish_stage is not None))
+            if split:  # the separate calls (as where the C clock is not perf_counter's)
+                c._finish_stage = None
+
+        traces[run] = simulate(
             crane, SCRIPT, duration_s=1.5, payload_mass=200.0,
-            settings=dataclasses.replace(base, profile_backend=backend),
-            on_controller=lambda c, u=used: u.append(c.profiles.backend))  # type: ignore[misc]
-        assert used == [backend]
-    a, b = traces["python"], traces["native"]
+            settings=dataclasses.replace(base, profile_backend=backend), on_controller=hook)
+        # with the shim, check, shape and output run as one compiled call
+        assert used == [(backend, backend == "native")]
+    a = traces["python"]
     assert np.abs(a.pose[-1, :3, 3] - a.pose[0, :3, 3]).max() > 0.01  # it did move
-    for name in ("pose", "pose_estimate", "lengths_cmd", "lengths_meas", "tensions"):
-        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    for run in ("native", "native-split"):
+        b = traces[run]
+        for name in ("pose", "pose_estimate", "lengths_cmd", "lengths_meas", "tensions"):
+            assert np.array_equal(getattr(a, name), getattr(b, name)), (run, name)
+        # the fused call's own clock marks keep the stage timings consistent
+        tm = b.status.timings_s[b.t > 0.1]
+        assert np.all(tm >= 0.0)
+        assert np.all(tm[:, :7].sum(axis=1) <= tm[:, 7] * (1 + 1e-9))
+        assert np.median(tm[:, 5]) > 0.0  # shape: ruckig did run inside the marks

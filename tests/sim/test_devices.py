@@ -168,3 +168,32 @@ def test_open_simulated_needs_sim_drives(large: Crane) -> None:
     profile = load_hw_profile_data(data, "lab.toml")
     with pytest.raises(HardwareProfileError, match=r"drives\.backend"):
         open_simulated(profile, large)
+
+
+def test_device_reads_check_their_output_arrays(large: Crane) -> None:
+    """The reads run compiled entry points that take one exact array type: any other
+    output array is refused with a clear error (never misread), and a good one works
+    again after a refused one."""
+    sim = SimulatedCrane(large)
+    good_counts = np.zeros(6, dtype=np.int64)
+    sim.drives.read_counts(good_counts)
+    for bad in (np.zeros(6), np.zeros(7, dtype=np.int64), np.zeros(12, dtype=np.int64)[::2],
+                [0] * 6):
+        with pytest.raises(RobocraneError, match="read_counts"):
+            sim.drives.read_counts(bad)  # type: ignore[arg-type]
+    assert np.array_equal(sim.drives.read_counts(np.zeros(6, dtype=np.int64)), good_counts)
+    good_volts = sim.analog.read(np.zeros(16))
+    for bad in (np.zeros(16, dtype=np.float32), np.zeros(15), np.zeros(32)[::2]):
+        with pytest.raises(RobocraneError, match="A/D"):
+            sim.analog.read(bad)
+    np.testing.assert_array_equal(sim.analog.read(np.zeros(16)), good_volts)
+    # command arrays: a strided (non-contiguous) view is accepted through the checked path
+    target = np.zeros(12, dtype=np.int64)[::2]
+    target[:] = good_counts
+    v = np.full(6, 1e5)
+    a = np.full(6, 1e6)
+    sim.drives.enable()
+    sim.drives.command_position(target, v, a)
+    sim.drives.command_position(target, v, a)  # (again: not kept, so checked again)
+    sim.step(20)
+    assert not sim.drives.status().any_fault

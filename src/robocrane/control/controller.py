@@ -17,6 +17,12 @@ The cycle (DESIGN §4), each stage timed on the status:
    (gravity-friction compensation plus a PD on the set-points, or the
    stiffness law through a tension QP) to the D/A path.
 
+With the native profile generator (:mod:`robocrane.control.ruckig_native`)
+stages 5 and 6 and the set-point conversion of 7 are one compiled call
+(:func:`robocrane.control.cycle.finish_stage`); it marks the end of the check
+and of the shape with the clock of :func:`time.perf_counter`, so the stage
+timings keep their meaning.
+
 ``step()`` never raises and allocates nothing beyond what the device and
 solver bindings do: work arrays are built in the constructor; an unexpected
 exception from a device becomes a latched fault, as a NaN reading, an encoder
@@ -34,6 +40,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from robocrane._cabi import perf_counter_clock
+from robocrane._jit import entry_point
 from robocrane.control import cycle, kernels
 from robocrane.control.clearance import ClearanceModel
 from robocrane.control.commands import (
@@ -113,6 +121,7 @@ _F_SENSE_OUT = cycle.F_OFFSETS["sense_out"]
 _F_FK_INFO = cycle.F_OFFSETS["fk_info"]
 _F_QP_PARAMS = cycle.F_OFFSETS["qp_params"]
 _F_STEP_INFO = cycle.F_OFFSETS["step_info"]
+_F_MARKS = cycle.F_OFFSETS["stage_marks"]
 
 
 @dataclass
@@ -305,14 +314,24 @@ class Controller:
         self._timings = self.status.timings_s.data.cast("B").cast("d")
         self._fview = pk.fbuf.data.cast("B").cast("d")
         # the stages that take only the controller's own arguments are called through
-        # their compiled entry points (see cycle.entry_point); the sense stage takes
+        # their compiled entry points (see entry_point); the sense stage takes
         # the devices' arrays and keeps numba's dispatch
         fb, ib = pk.fbuf, pk.ibuf
-        self._estimate_stage = cycle.entry_point(cycle.estimate_stage, fb, ib)
-        self._twist_stage = cycle.entry_point(cycle.twist_stage, fb, 0.0, 0)
-        self._qp_stage = cycle.entry_point(cycle.qp_stage, fb, ib, 0, False)
-        self._check_stage = cycle.entry_point(cycle.check_stage, fb, ib, False)
-        self._output_stage = cycle.entry_point(cycle.output_stage, fb, ib)
+        self._estimate_stage = entry_point(cycle.estimate_stage, fb, ib)
+        self._twist_stage = entry_point(cycle.twist_stage, fb, 0.0, 0)
+        self._qp_stage = entry_point(cycle.qp_stage, fb, ib, 0, False)
+        self._check_stage = entry_point(cycle.check_stage, fb, ib, False)
+        self._output_stage = entry_point(cycle.output_stage, fb, ib)
+        # with the native profile generator and a clock on perf_counter's scale, the check,
+        # shape and output stages run as one compiled call (timing themselves)
+        self._finish_stage: Any = None
+        native = self.profiles.native_entry()
+        clock = perf_counter_clock()
+        if native is not None and clock is not None:
+            isc[cycle.IS_PROFILE_FN], isc[cycle.IS_PROFILE_HANDLE] = native
+            isc[cycle.IS_CLOCK_FN], isc[cycle.IS_CLOCK_ID] = clock
+            isc[cycle.IS_TIMESPEC] = pk.i("timespec").ctypes.data
+            self._finish_stage = entry_point(cycle.finish_stage, fb, ib, False, False)
         self._damper_gain = s.qp.damper_gain
         self._load_kernels()
         self._started = False
@@ -344,7 +363,7 @@ class Controller:
                 self.setpoint_counts)),
         )
         for fn, args in calls:
-            cycle.entry_point(fn, *args)
+            entry_point(fn, *args)
 
     def _alloc(self) -> None:
         pk = self.pack
@@ -560,8 +579,20 @@ class Controller:
         st.qp_ok = ok
         t4 = clock()
         tm[3] = t4 - t3
-        # 5. exact check of the next commanded pose
-        self._check_stage(fb, ib, ok)
+        # 5.-7. exact check of the next commanded pose; shape: the profiles towards
+        # lengths_next (the checked pose's cable lengths) and lspeed_target (the snapped
+        # cable speeds), the generator's bound targets; output
+        position = s.output == "position"
+        finish = self._finish_stage
+        if finish is not None:  # the three compiled in one call (native profiles)
+            code = finish(fb, ib, ok, position)
+            t5 = fv[_F_MARKS]
+            t6 = fv[_F_MARKS + 1]
+        else:
+            self._check_stage(fb, ib, ok)
+            t5 = clock()
+            code = self.profiles.advance()
+            t6 = clock()
         st.step_fraction = frac = fv[_F_STEP_INFO]
         if frac > 0.0:
             st.min_margin_n = fv[_F_STEP_INFO + 1]
@@ -570,20 +601,16 @@ class Controller:
         if frac < 1.0:
             active |= 1 << 6
         st.active = active
-        t5 = clock()
         tm[4] = t5 - t4
-        # 6. shape: towards lengths_next (the checked pose's cable lengths, from finish_step)
-        # and lspeed_target (the snapped cable speeds), the generator's bound targets
-        if self.profiles.advance() == PROFILE_ERROR:
+        tm[5] = t6 - t5
+        if code == PROFILE_ERROR:
             self._fault("profile generator rejected its input")
             self._output_halt()
             return
-        t6 = clock()
-        tm[5] = t6 - t5
-        # 7. output
-        if s.output == "position":
+        if position:
             # the boards' own trapezoid limits sit above the profile's so they follow it
-            self._output_stage(fb, ib)  # the profile's set-points (the pack's view) -> counts
+            if finish is None:  # (the fused call has converted them already)
+                self._output_stage(fb, ib)  # the profile's set-points -> counts
             drives.command_position(self.setpoint_counts, self.board_v_counts,
                                     self.board_a_counts)
         else:

@@ -130,6 +130,14 @@ class WinchProfiles:
         self._vel_bytes = memoryview(self._velocity.data).cast("B")
         self._acc_bytes = memoryview(self._acceleration.data).cast("B")
 
+    def native_entry(self) -> tuple[int, int] | None:
+        """``(address of the shim's rc_update, generator handle)`` for compiled code that
+        runs the cycle itself (``int rc_update(handle)``, returning ``PROFILE_*``); None
+        with the Python binding. Valid while this object lives."""
+        if self._handle is None:
+            return None
+        return self._native.update_address, int(self._handle)  # type: ignore[union-attr]
+
     def __del__(self) -> None:
         handle = getattr(self, "_handle", None)
         if handle:

@@ -181,6 +181,7 @@ class NativeLibrary:
         self.destroy = lib.rc_destroy
         self.reset = lib.rc_reset
         self.update = lib.rc_update
+        self.update_address = int(ctypes.cast(lib.rc_update, ctypes.c_void_p).value or 0)
         self._lib = lib
 
 

@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike
 
+from robocrane._jit import entry_point
 from robocrane.crane import ForceSensor, StewartJoystick
 from robocrane.devices.interfaces import N_ANALOG_CHANNELS, FloatArray
 from robocrane.errors import RobocraneError
@@ -77,6 +78,11 @@ class SimAnalogInputs:
         par[boards.AP_TENSION_ROW] = k.S_T
         self._meta = plant.kernel_meta
         self._sigma = plant.options.noise.analog_v
+        # the compiled entry point (no type dispatch): its arguments are this object's
+        # arrays and an output array checked once and then known by identity
+        self._analog_read = entry_point(boards.analog_read, np.zeros(N_ANALOG_CHANNELS),
+                                        self._buf, self._cells, self._meta)
+        self._out: object = None
 
     @property
     def n_channels(self) -> int:
@@ -105,5 +111,12 @@ class SimAnalogInputs:
         if sigma > 0.0:
             self._plant.rng.standard_normal(out=self._noise)
             self._noise *= sigma
-        boards.analog_read(out, self._buf, self._cells, self._meta)
+        if out is not self._out:
+            if (type(out) is not np.ndarray or out.dtype != np.float64
+                    or out.shape != (N_ANALOG_CHANNELS,) or not out.flags.c_contiguous
+                    or not out.flags.writeable):
+                raise RobocraneError("the A/D reads into a writeable C-contiguous float64 "
+                                     f"array of shape ({N_ANALOG_CHANNELS},)")
+            self._out = out  # (kept alive: identity stays meaningful)
+        self._analog_read(out, self._buf, self._cells, self._meta)
         return out

@@ -25,6 +25,7 @@ import math
 import numpy as np
 from numba import carray, njit
 
+from robocrane._cabi import f64_pointer, i8_pointer, i32_pointer, u8_pointer
 from robocrane.sim.kernel import (
     FAULT_STOPPING,
     I_COUNT,
@@ -60,10 +61,6 @@ from robocrane.sim.kernel import (
     S_VT,
     S_XR,
     S_XT,
-    _f64_pointer,
-    _i8_pointer,
-    _i32_pointer,
-    _u8_pointer,
     plant_arrays,
 )
 
@@ -271,10 +268,10 @@ following_error_counts)."""
 def status_at(meta, addr):  # pragma: no cover - compiled
     """:func:`status_into` with the eight output arrays given by address (``addr``,
     dtypes :data:`STATUS_DTYPES`; booleans as bytes)."""
-    status_into(meta, carray(_u8_pointer(addr[0]), (6,)), carray(_i8_pointer(addr[1]), (6,)),
-                carray(_i32_pointer(addr[2]), (6,)), carray(_i32_pointer(addr[3]), (6,)),
-                carray(_u8_pointer(addr[4]), (6,)), carray(_u8_pointer(addr[5]), (6,)),
-                carray(_u8_pointer(addr[6]), (6,)), carray(_f64_pointer(addr[7]), (6,)))
+    status_into(meta, carray(u8_pointer(addr[0]), (6,)), carray(i8_pointer(addr[1]), (6,)),
+                carray(i32_pointer(addr[2]), (6,)), carray(i32_pointer(addr[3]), (6,)),
+                carray(u8_pointer(addr[4]), (6,)), carray(u8_pointer(addr[5]), (6,)),
+                carray(u8_pointer(addr[6]), (6,)), carray(f64_pointer(addr[7]), (6,)))
 
 
 @njit(cache=True)
@@ -306,7 +303,7 @@ def analog_read(out, buf, cells, meta):  # pragma: no cover - compiled
     (``AP_*``); the force sensor's voltage comes from the plate's joint in MuJoCo's
     ``qpos`` and the load-cell tensions from the plant state's tension row."""
     _, state, _ = plant_arrays(meta)
-    qpos = carray(_f64_pointer(meta[M_QPOS]), (meta[M_NQ],))
+    qpos = carray(f64_pointer(meta[M_QPOS]), (meta[M_NQ],))
     par = buf[A_PARAMS]
     fs_volts = par[AP_FS_OFFSET] + par[AP_FS_SCALE] * -qpos[np.int64(par[AP_PLATE_Q])]
     analog_into(out, buf[A_EXTERNAL], buf[A_NOISE], buf[A_FAILED], cells,

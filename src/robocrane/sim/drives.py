@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numba import typeof
 
+from robocrane._jit import entry_point
 from robocrane.devices.interfaces import (
     N_ANALOG_CHANNELS,
     N_DRIVES,
@@ -70,8 +71,9 @@ def warm_handlers(meta: np.ndarray) -> None:
 class _Checked:
     """Command arguments by call site: the array last accepted as is at each slot is
     kept (alive, so identity stays meaningful) and passes again without the checks —
-    a controller hands the same preallocated arrays every cycle. An array's dtype
-    and size cannot change in place, and numba's dispatch checks its type anyway."""
+    a controller hands the same preallocated arrays every cycle. Only C-contiguous
+    arrays are kept: an array's dtype, size and layout cannot change in place, so a
+    kept one has exactly the type the handlers' compiled entry points take."""
 
     __slots__ = ("last",)
 
@@ -80,7 +82,7 @@ class _Checked:
 
     def vector(self, slot: int, x: object, name: str, dtype: type = np.float64) -> np.ndarray:
         a = _vector(x, name, dtype)
-        if a is x:
+        if a is x and a.flags.c_contiguous:
             self.last[slot] = x
         return a
 
@@ -107,6 +109,15 @@ class SimWinchDrives:
         self._vmax_default = np.array([v for v, _ in limits])
         self._amax_default = np.array([a for _, a in limits])
         warm_handlers(self._meta)
+        # the cycle's calls through their compiled entry points (skipping numba's type
+        # dispatch): status_at takes only this object's arrays; read_counts and
+        # command_position only arrays already checked and known by identity
+        i6 = np.zeros(N_DRIVES, dtype=np.int64)
+        f6 = np.zeros(N_DRIVES)
+        self._status_at = entry_point(boards.status_at, self._meta, self._status_addr)
+        self._read_counts = entry_point(boards.read_counts, self._meta, i6)
+        self._command_position = entry_point(boards.command_position, self._meta, i6, f6, f6)
+        self._counts_out: object = None
 
     @property
     def counter_bits(self) -> int:
@@ -127,7 +138,14 @@ class SimWinchDrives:
 
     def read_counts(self, out: IntArray) -> IntArray:
         """Raw counters in ``[0, 2**bits)`` (plus read noise when enabled)."""
-        boards.read_counts(self._meta, out)
+        if out is not self._counts_out:
+            if (type(out) is not np.ndarray or out.dtype != np.int64
+                    or out.shape != (N_DRIVES,) or not out.flags.c_contiguous
+                    or not out.flags.writeable):
+                raise RobocraneError("read_counts needs a writeable C-contiguous int64 "
+                                     f"array of shape ({N_DRIVES},)")
+            self._counts_out = out  # (kept alive: identity stays meaningful)
+        self._read_counts(self._meta, out)
         sigma = self._enc_sigma
         if sigma > 0.0:
             self._plant.rng.standard_normal(out=self._noise)
@@ -141,6 +159,9 @@ class SimWinchDrives:
         """Trapezoidal move of every drive to its raw target count."""
         c = self._checked
         last = c.last
+        if target_counts is last[0] and v_max_counts_s is last[1] and a_max_counts_s2 is last[2]:
+            self._command_position(self._meta, target_counts, v_max_counts_s, a_max_counts_s2)
+            return
         boards.command_position(
             self._meta,
             target_counts if target_counts is last[0] else
@@ -189,7 +210,7 @@ class SimWinchDrives:
         st.t_s = self._plant.time_s
         if st is not self._status_out or not self._same_arrays(st):
             self._bind_status(st)
-        boards.status_at(self._meta, self._status_addr)
+        self._status_at(self._meta, self._status_addr)
         return st
 
     def _same_arrays(self, st: DriveStatus) -> bool:

@@ -69,13 +69,11 @@ integer state ``ist`` (``I_*``), plus the global vector ``glo`` (``G_*``).
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
-from llvmlite import ir
-from numba import carray, njit, types
-from numba.extending import intrinsic
+from numba import carray, njit
 
+from robocrane._cabi import call_void2, f64_pointer, i64_pointer
 from robocrane._jit import kernel
 
 # -- parameter rows par[row, i] ---------------------------------------------------
@@ -431,47 +429,13 @@ def _substep(dt, qpos, qvel, qfrc, par, st, ist, glo, rot, geo):  # pragma: no c
     qfrc[5] = rot[0, 2] * mx + rot[1, 2] * my + rot[2, 2] * mz
 
 
-def _call_void2_typer(typingctx, fn, a, b):  # pragma: no cover - compile time
-    """Call the C function at address ``fn`` as ``void f(int64, int64)``."""
-    sig = types.void(types.int64, types.int64, types.int64)
-
-    def codegen(context, builder, signature, args):
-        fnty = ir.FunctionType(ir.VoidType(), [ir.IntType(64), ir.IntType(64)])
-        builder.call(builder.inttoptr(args[0], fnty.as_pointer()), [args[1], args[2]])
-        return context.get_dummy_value()
-
-    return sig, codegen
-
-
-_call_void2: Any = intrinsic(_call_void2_typer)
-
-
-def _pointer_intrinsic(element: Any) -> Any:  # pragma: no cover - compile time
-    """An intrinsic taking an int64 address to a pointer to ``element``."""
-    def typer(typingctx, addr):
-        sig = types.CPointer(element)(types.int64)
-
-        def codegen(context, builder, signature, args):
-            return builder.inttoptr(args[0], context.get_value_type(signature.return_type))
-
-        return sig, codegen
-
-    return intrinsic(typer)
-
-
-_f64_pointer: Any = _pointer_intrinsic(types.float64)
-_i64_pointer: Any = _pointer_intrinsic(types.int64)
-_u8_pointer: Any = _pointer_intrinsic(types.uint8)
-_i8_pointer: Any = _pointer_intrinsic(types.int8)
-_i32_pointer: Any = _pointer_intrinsic(types.int32)
-
 
 @njit(cache=True, inline="always")
 def plant_arrays(meta):  # pragma: no cover - compiled
     """The plant's ``par``, ``st`` and ``ist`` from their addresses in ``meta``."""
-    f64 = _f64_pointer
+    f64 = f64_pointer
     return (carray(f64(meta[M_PAR]), (N_P, 6)), carray(f64(meta[M_ST]), (N_S, 6)),
-            carray(_i64_pointer(meta[M_IST]), (N_I, 6)))
+            carray(i64_pointer(meta[M_IST]), (N_I, 6)))
 
 
 @njit(cache=True, error_model="numpy")
@@ -483,7 +447,7 @@ def run_native(n, meta):  # pragma: no cover - compiled
     arrays (which must live as long as ``meta``): two arguments, so the call
     from Python costs well under a microsecond.
     """
-    f64, nv = _f64_pointer, meta[M_NV]
+    f64, nv = f64_pointer, meta[M_NV]
     qpos = carray(f64(meta[M_QPOS]), (meta[M_NQ],))
     qvel = carray(f64(meta[M_QVEL]), (nv,))
     qfrc = carray(f64(meta[M_QFRC]), (nv,))
@@ -501,6 +465,6 @@ def _run(n, step1, step2, model, data, qpos, qvel, qfrc, par, st, ist, glo, rot,
     """The loop of :func:`run_native` (no reference counting: see :mod:`robocrane._jit`)."""
     dt = glo[G_DT]
     for _ in range(n):
-        _call_void2(step1, model, data)
+        call_void2(step1, model, data)
         _substep(dt, qpos, qvel, qfrc, par, st, ist, glo, rot, geo)
-        _call_void2(step2, model, data)
+        call_void2(step2, model, data)
