@@ -40,11 +40,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import coal
 import numpy as np
 from numpy.typing import NDArray
 
+from robocrane._jit import entry_point
 from robocrane.control.kernels import (
     PAIR_ACTIVE,
     PAIR_AGE,
@@ -75,6 +77,12 @@ class _Body:
     kind: int  # 0 platform-fixed, 1 cable
     local: FloatArray  # platform-fixed: centre in {P}; cable: index in [0]
     radius: float  # bounding-sphere radius [m]
+
+
+def _is_c_f64(a: object, ndim: int) -> bool:
+    """``a`` is a writeable C-contiguous float64 array of ``ndim`` dimensions."""
+    return (type(a) is np.ndarray and a.dtype == np.float64 and a.ndim == ndim
+            and a.flags.c_contiguous and a.flags.writeable)
 
 
 class _PairTable:
@@ -203,6 +211,17 @@ class ClearanceModel:
         self.defer_margin_m = 2 * self.every * self.reach_m
         """What a pair's body may close while it waits for its evaluation (up to about
         twice ``every`` cycles when several are due at once) [m]."""
+        # track's two kernels through their compiled entry points (no type dispatch of
+        # thirteen arguments every cycle): the table's arrays always have these types;
+        # the caller's twist and row arrays are checked once, then known by identity
+        t = self._tracked
+        self._advance = entry_point(clearance_advance, t.dist, t.exact, t.grad, t.gap,
+                                    t.state, np.zeros(6), self.period_s, self.every,
+                                    self.reach_m, 0.0, 0.0, t.pick, t.credit)
+        self._gather = entry_point(clearance_gather, t.dist, t.grad, t.state, self.horizon_m,
+                                   np.zeros((1, 6)), np.zeros(1), t.which)
+        self._xi_seen: object = None
+        self._rows_seen: tuple[object, object] = (None, None)
 
     def close_pairs(self, pose: FloatArray, grad_out: FloatArray, dist_out: FloatArray,
                     names_out: list[str] | None = None) -> int:
@@ -264,18 +283,39 @@ class ClearanceModel:
             return 0
         # distances above the band cannot make the QP's velocity damper bind in one
         # cycle (γ·(d − d_safe) exceeds any approach), so pairs above it may rest
-        band = d_safe + self.reach_m / damper_gain
+        band = float(d_safe + self.reach_m / damper_gain)
         rest_above = band + self.defer_margin_m
         urgent = math.inf if fresh else rest_above
-        n = clearance_advance(t.dist, t.exact, t.grad, t.gap, t.state, xi, self.period_s,
-                              self.every, self.reach_m, rest_above, urgent, t.pick, t.credit)
+        advance = self._advance if xi is self._xi_seen else self._checked_twist(xi)
+        n = advance(t.dist, t.exact, t.grad, t.gap, t.state, xi, self.period_s, self.every,
+                    self.reach_m, rest_above, urgent, t.pick, t.credit)
         if n:
             self._place(pose)
             pick = t.pick
             for i in range(n):
                 self._evaluate(t, int(pick[i]), pose, rest_above)
-        return int(clearance_gather(t.dist, t.grad, t.state, self.horizon_m, grad_out,
-                                    dist_out, t.which))
+        seen = self._rows_seen
+        gather = (self._gather if grad_out is seen[0] and dist_out is seen[1]
+                  else self._checked_rows(grad_out, dist_out))
+        return int(gather(t.dist, t.grad, t.state, self.horizon_m, grad_out, dist_out,
+                          t.which))
+
+    def _checked_twist(self, xi: FloatArray) -> Any:
+        """``clearance_advance``'s entry point when ``xi`` has its exact type (then kept
+        and known by identity), else the dispatching kernel."""
+        if _is_c_f64(xi, 1) and xi.shape == (6,):
+            self._xi_seen = xi
+            return self._advance
+        return clearance_advance
+
+    def _checked_rows(self, grad_out: FloatArray, dist_out: FloatArray) -> Any:
+        """``clearance_gather``'s entry point for row arrays of its exact types (then
+        kept and known by identity), else the dispatching kernel."""
+        if (_is_c_f64(grad_out, 2) and grad_out.shape[1:] == (6,) and _is_c_f64(dist_out, 1)
+                and len(dist_out) == len(grad_out)):
+            self._rows_seen = (grad_out, dist_out)
+            return self._gather
+        return clearance_gather
 
     def pair_name(self, p: int) -> str:
         """``"body / obstacle"`` of pair index ``p``."""
