@@ -836,12 +836,27 @@ class Controller:
         else:
             np.clip(np.linalg.solve(self.w_mat, w_des), self.t_lo, self.t_hi, out=self.tens_des)
 
+    @property
+    def disable_pending(self) -> bool:
+        """After stop or servo-off: the synchronised halt is still running and the
+        drives are not yet disabled (the cycle disables them when all six are at rest,
+        or at :data:`STOP_TIMEOUT_S`)."""
+        return self._disable_at is not None
+
+    @property
+    def drives_at_rest(self) -> bool:
+        """By the last cycle's drive status: every drive off, or every drive halted (or
+        off) with its trajectory complete."""
+        ds = self.drive_status
+        off = ds.mode == int(DriveMode.OFF)
+        if bool(np.all(off)):
+            return True
+        return bool(np.all(ds.trajectory_complete)) and bool(np.all(
+            (ds.mode == int(DriveMode.HALT)) | off))
+
     def _idle_outputs(self, st: StepStatus) -> None:
         if self._disable_at is not None:
-            ds = self.drive_status
-            halted = bool(np.all(ds.trajectory_complete)) and bool(np.all(
-                (ds.mode == int(DriveMode.HALT)) | (ds.mode == int(DriveMode.OFF))))
-            if halted or st.t_s >= self._disable_at:
+            if self.drives_at_rest or st.t_s >= self._disable_at:
                 self.devices.drives.disable()
                 self._disable_at = None
         st.step_fraction = 0.0
