@@ -24,6 +24,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any, TypeVar, cast
 
+import numpy as np
 from numba import njit, typeof
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -47,3 +48,12 @@ def entry_point(dispatcher: Any, *args: Any) -> Callable[..., Any]:
     layout would be misread.
     """
     return cast(Callable[..., Any], dispatcher.compile(tuple(typeof(a) for a in args)))
+
+
+def exact_array(a: object, dtype: Any, shape: tuple[int, ...]) -> bool:
+    """``a`` is a writeable C-contiguous ndarray of ``dtype`` and ``shape`` (``-1``: any
+    size on that axis) — exactly the type an :func:`entry_point` compiled for such an
+    array takes."""
+    return (type(a) is np.ndarray and a.dtype == dtype and a.ndim == len(shape)
+            and all(n == -1 or n == m for n, m in zip(shape, a.shape, strict=True))
+            and a.flags.c_contiguous and a.flags.writeable)

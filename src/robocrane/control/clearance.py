@@ -46,7 +46,7 @@ import coal
 import numpy as np
 from numpy.typing import NDArray
 
-from robocrane._jit import entry_point
+from robocrane._jit import entry_point, exact_array
 from robocrane.control.kernels import (
     PAIR_ACTIVE,
     PAIR_AGE,
@@ -77,12 +77,6 @@ class _Body:
     kind: int  # 0 platform-fixed, 1 cable
     local: FloatArray  # platform-fixed: centre in {P}; cable: index in [0]
     radius: float  # bounding-sphere radius [m]
-
-
-def _is_c_f64(a: object, ndim: int) -> bool:
-    """``a`` is a writeable C-contiguous float64 array of ``ndim`` dimensions."""
-    return (type(a) is np.ndarray and a.dtype == np.float64 and a.ndim == ndim
-            and a.flags.c_contiguous and a.flags.writeable)
 
 
 class _PairTable:
@@ -303,7 +297,7 @@ class ClearanceModel:
     def _checked_twist(self, xi: FloatArray) -> Any:
         """``clearance_advance``'s entry point when ``xi`` has its exact type (then kept
         and known by identity), else the dispatching kernel."""
-        if _is_c_f64(xi, 1) and xi.shape == (6,):
+        if exact_array(xi, np.float64, (6,)):
             self._xi_seen = xi
             return self._advance
         return clearance_advance
@@ -311,8 +305,8 @@ class ClearanceModel:
     def _checked_rows(self, grad_out: FloatArray, dist_out: FloatArray) -> Any:
         """``clearance_gather``'s entry point for row arrays of its exact types (then
         kept and known by identity), else the dispatching kernel."""
-        if (_is_c_f64(grad_out, 2) and grad_out.shape[1:] == (6,) and _is_c_f64(dist_out, 1)
-                and len(dist_out) == len(grad_out)):
+        if (exact_array(grad_out, np.float64, (-1, 6))
+                and exact_array(dist_out, np.float64, (len(grad_out),))):
             self._rows_seen = (grad_out, dist_out)
             return self._gather
         return clearance_gather

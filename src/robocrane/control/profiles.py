@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 from ruckig import InputParameter, OutputParameter, Result, Ruckig, RuckigError, Synchronization
 
+from robocrane._jit import exact_array
 from robocrane.control import ruckig_native
 from robocrane.crane import Crane
 from robocrane.errors import RobocraneError
@@ -83,8 +84,7 @@ class WinchProfiles:
         if targets is None:
             targets = (np.zeros(6), np.zeros(6))
         for a, shape in ((self._state, (STATE_SIZE,)), (targets[0], (6,)), (targets[1], (6,))):
-            if (type(a) is not np.ndarray or a.dtype != np.float64 or a.shape != shape
-                    or not a.flags.c_contiguous or not a.flags.writeable):
+            if not exact_array(a, np.float64, shape):
                 raise RobocraneError(f"profile storage must be writeable C-contiguous float64 "
                                      f"arrays of shape {shape}")
         self._state[:] = 0.0

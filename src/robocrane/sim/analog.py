@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike
 
-from robocrane._jit import entry_point
+from robocrane._jit import entry_point, exact_array
 from robocrane.crane import ForceSensor, StewartJoystick
 from robocrane.devices.interfaces import N_ANALOG_CHANNELS, FloatArray
 from robocrane.errors import RobocraneError
@@ -112,9 +112,7 @@ class SimAnalogInputs:
             self._plant.rng.standard_normal(out=self._noise)
             self._noise *= sigma
         if out is not self._out:
-            if (type(out) is not np.ndarray or out.dtype != np.float64
-                    or out.shape != (N_ANALOG_CHANNELS,) or not out.flags.c_contiguous
-                    or not out.flags.writeable):
+            if not exact_array(out, np.float64, (N_ANALOG_CHANNELS,)):
                 raise RobocraneError("the A/D reads into a writeable C-contiguous float64 "
                                      f"array of shape ({N_ANALOG_CHANNELS},)")
             self._out = out  # (kept alive: identity stays meaningful)

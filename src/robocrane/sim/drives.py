@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numba import typeof
 
-from robocrane._jit import entry_point
+from robocrane._jit import entry_point, exact_array
 from robocrane.devices.interfaces import (
     N_ANALOG_CHANNELS,
     N_DRIVES,
@@ -139,9 +139,7 @@ class SimWinchDrives:
     def read_counts(self, out: IntArray) -> IntArray:
         """Raw counters in ``[0, 2**bits)`` (plus read noise when enabled)."""
         if out is not self._counts_out:
-            if (type(out) is not np.ndarray or out.dtype != np.int64
-                    or out.shape != (N_DRIVES,) or not out.flags.c_contiguous
-                    or not out.flags.writeable):
+            if not exact_array(out, np.int64, (N_DRIVES,)):
                 raise RobocraneError("read_counts needs a writeable C-contiguous int64 "
                                      f"array of shape ({N_DRIVES},)")
             self._counts_out = out  # (kept alive: identity stays meaningful)
@@ -226,8 +224,7 @@ class SimWinchDrives:
         arrays = (st.enabled, st.mode, st.fault_flags, st.fault_code, st.trajectory_complete,
                   st.saturated, st.brake_applied, st.following_error_counts)
         for a, dtype in zip(arrays, boards.STATUS_DTYPES, strict=True):
-            if (type(a) is not np.ndarray or a.dtype != dtype or a.shape != (N_DRIVES,)
-                    or not a.flags.c_contiguous or not a.flags.writeable):
+            if not exact_array(a, dtype, (N_DRIVES,)):
                 names = ", ".join(str(d) for d in boards.STATUS_DTYPES)
                 raise RobocraneError("DriveStatus arrays must be writeable C-contiguous "
                                      f"{N_DRIVES}-vectors of ({names})")
