@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import robocrane
-from robocrane.cli import main
+from robocrane.apps.cli import main
 
 from .conftest import MODELS
 
@@ -93,8 +93,8 @@ def test_bad_model_field_named(tmp_path: Path, capsys: pytest.CaptureFixture[str
 
 
 def test_installed_script_runs() -> None:
-    """The console script (or ``python -m robocrane.cli``) works in a fresh process."""
-    r = subprocess.run([sys.executable, "-m", "robocrane.cli", "ik", "nist-large", "--pose",
+    """The console script (or ``python -m robocrane.apps.cli``) works in a fresh process."""
+    r = subprocess.run([sys.executable, "-m", "robocrane.apps.cli", "ik", "nist-large", "--pose",
                         *POSE], capture_output=True, text=True, cwd=MODELS.parent)
     assert r.returncode == 0 and r.stdout.count("cable ") == 6, r.stderr
 
@@ -139,7 +139,7 @@ def test_readme_command_lines_parse() -> None:
     import re
     import shlex
 
-    from robocrane.cli import build_parser
+    from robocrane.apps.cli import build_parser
 
     text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     lines = [ln.split("#", 1)[0].strip()

@@ -54,13 +54,13 @@ __all__ = [
 
 
 if TYPE_CHECKING:
-    from robocrane.control.simulate import simulate
+    from robocrane.apps.simulate import simulate
 else:
 
     def simulate(*args, **kwargs):
-        """Run the controller on the simulated crane (:func:`robocrane.control.simulate.simulate`;
+        """Run the controller on the simulated crane (:func:`robocrane.apps.simulate.simulate`;
         imported on first use so ``import robocrane`` stays light)."""
-        from robocrane.control.simulate import simulate as _simulate
+        from robocrane.apps.simulate import simulate as _simulate
 
         return _simulate(*args, **kwargs)
 

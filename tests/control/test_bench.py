@@ -9,7 +9,8 @@ pytest.importorskip("mujoco")
 
 @pytest.mark.slow
 def test_control_bench_rows() -> None:
-    from robocrane.control import bench, ruckig_native
+    from robocrane.apps.bench import control as bench
+    from robocrane.control import ruckig_native
     from robocrane.control.controller import STAGES
     from robocrane.control.solvers import BACKENDS
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import robocrane
-from robocrane.control.simulate import simulate
+from robocrane.apps.simulate import simulate
 from robocrane.crane import Crane
 from robocrane.poses import log_so3, pose_from_xyzrpy
 
@@ -35,7 +35,7 @@ def large() -> Crane:
 
 
 def _run(crane: Crane, frame: str, axes: list[float], seconds: float = 2.0,
-         start: np.ndarray = START, payload: float = 100.0) -> robocrane.control.simulate.Trace:
+         start: np.ndarray = START, payload: float = 100.0) -> robocrane.apps.simulate.Trace:
     return simulate(crane, [(0.0, "button", "servo"), (0.0, "frame", frame),
                             (0.2, "input", axes), (0.2 + seconds, "input", [0.0] * 6)],
                     duration_s=seconds + 1.2, payload_mass=payload, start_pose=start)
@@ -80,7 +80,7 @@ def test_frames_translation_and_rotation(large: Crane, frame: str) -> None:
         assert np.linalg.norm(q1 - q0) < 1e-3
 
 
-def _tensions_within(crane: Crane, tr: robocrane.control.simulate.Trace) -> None:
+def _tensions_within(crane: Crane, tr: robocrane.apps.simulate.Trace) -> None:
     # the simulated crane's real tensions never leave [t_min, t_max]
     assert tr.tensions.min() >= crane.cables.t_min_n
     assert tr.tensions.max() <= crane.cables.t_max_n

@@ -14,8 +14,8 @@ import tracemalloc
 import numpy as np
 import pytest
 
+from robocrane.apps.simulate import simulate
 from robocrane.control.controller import Controller
-from robocrane.control.simulate import simulate
 from robocrane.poses import pose_from_xyzrpy
 
 TRANSIENT_BUDGET_B = 1536
@@ -70,7 +70,7 @@ RARE_PATHS = """
 from robocrane.control import kernels
 from robocrane.control.compensation import compensation_torques
 from robocrane.control.settings import ControllerSettings
-from robocrane.control.simulate import simulate
+from robocrane.apps.simulate import simulate
 fns = [kernels.tension_state, kernels.check_step, compensation_torques,
        kernels.setpoint_counts]
 loaded = []

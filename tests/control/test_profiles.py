@@ -201,7 +201,7 @@ def test_build_reports_what_failed(native_lib, tmp_path, monkeypatch) -> None:
 
 
 def test_cli_native_path(native_lib, capsys) -> None:
-    from robocrane.cli import main
+    from robocrane.apps.cli import main
 
     assert main(["native", "path", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
@@ -214,8 +214,8 @@ def test_cli_native_path(native_lib, capsys) -> None:
 def test_controller_runs_the_same_with_either_backend(native_lib) -> None:
     """The closed loop on the simulated crane: the same trace to the bit."""
     pytest.importorskip("mujoco")
-    from robocrane.control.bench import SCRIPT
-    from robocrane.control.simulate import settings_from_profile, simulate
+    from robocrane.apps.bench.control import SCRIPT
+    from robocrane.apps.simulate import settings_from_profile, simulate
     from robocrane.hwprofile import load_hw_profile
 
     crane = load_crane("nist-large")

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import robocrane
-from robocrane.control.simulate import simulate
+from robocrane.apps.simulate import simulate
 from robocrane.crane import Crane
 
 from ..conftest import MODELS, random_poses

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from robocrane.cli import main
-from robocrane.control.scenario import ScenarioError, load_scenario
+from robocrane.apps.cli import main
+from robocrane.apps.scenario import ScenarioError, load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 PIPE = ROOT / "examples" / "scenarios" / "pipe_flange_alignment.toml"

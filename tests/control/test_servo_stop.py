@@ -4,22 +4,19 @@ or a latched fault ignores the stop."""
 
 from __future__ import annotations
 
-import argparse
-
 import numpy as np
 import pytest
 
 pytest.importorskip("mujoco")
 
-from robocrane.control.cli import _open, stop_servo
+from robocrane.apps.servo import open_controller, stop_servo
 from robocrane.control.controller import STOP_TIMEOUT_S
 from robocrane.control.solvers import DEFAULT_SOLVER
 from robocrane.devices.interfaces import DriveMode
 
 
 def _moving_controller():  # type: ignore[no-untyped-def]
-    args = argparse.Namespace(hw="sim", model="nist-large", payload=0.0, solver=DEFAULT_SOLVER)
-    _crane, _profile, ctl = _open(args)
+    _crane, _profile, ctl = open_controller("nist-large", "sim", 0.0, DEFAULT_SOLVER)
     ctl.start()
     ctl.command("servo")
     ctl.auto_twist = np.array([0.05, 0.0, 0.0, 0.0, 0.0, 0.05])

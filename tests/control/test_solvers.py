@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from robocrane.control.bench import violation
+from robocrane.apps.bench.control import violation
+from robocrane.apps.simulate import simulate
 from robocrane.control.controller import Controller
-from robocrane.control.simulate import simulate
 from robocrane.control.solvers import (
     BACKENDS,
     STATUS_OK,

@@ -1,6 +1,6 @@
 """The device tests run real-time threads (drive emulators, SYNC, heartbeats, the
 Spaceball emulator) in the test process, as ``robocrane servo`` runs its loop:
-with the heap frozen (:func:`robocrane.control.cli.freeze_heap`), so a full
+with the heap frozen (:func:`robocrane.apps.servo.freeze_heap`), so a full
 collection of the start-up heap cannot stall every thread for longer than a
 heartbeat timeout (60-150 ms measured here without it)."""
 
@@ -10,7 +10,7 @@ from collections.abc import Iterator
 
 import pytest
 
-from robocrane.control.cli import freeze_heap
+from robocrane.apps.servo import freeze_heap
 
 
 @pytest.fixture(autouse=True)

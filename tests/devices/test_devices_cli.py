@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from robocrane.cli import main
+from robocrane.apps.cli import main
 from robocrane.devices.spaceball_emulator import SpaceballEmulator
 
 

@@ -30,8 +30,8 @@ from typing import Any
 import numpy as np
 import pytest
 
+from robocrane.apps.simulate import settings_from_profile
 from robocrane.control.controller import Controller, Mode
-from robocrane.control.simulate import settings_from_profile
 from robocrane.devices.open import HardwareDevices, open_devices
 from robocrane.devices.spaceball_emulator import SpaceballEmulator
 from robocrane.hwprofile import HW_DIR, HardwareProfileError, load_hw_profile, load_hw_profile_data
@@ -226,7 +226,7 @@ def test_spaceball_drives_canopen_drives_in_servo_mode(ball: SpaceballEmulator) 
 @pytest.mark.slow
 def test_robocrane_servo_command_runs_on_canopen(ball: SpaceballEmulator, tmp_path: Path) -> None:
     pytest.importorskip("canopen")
-    from robocrane.cli import main
+    from robocrane.apps.cli import main
 
     channel = f"robocrane-cli-{uuid.uuid4().hex[:8]}"
     text = (HW_DIR / "nist-large-canopen.toml").read_text()

@@ -11,7 +11,7 @@ pytest.importorskip("mujoco")
 
 
 def test_bench_rows(monkeypatch: pytest.MonkeyPatch) -> None:
-    from robocrane.sim import bench
+    from robocrane.apps.bench import sim as bench
 
     monkeypatch.setattr(bench, "PERIOD_S", 0.001)
     rows = bench.run(quick=True)
@@ -24,8 +24,8 @@ def test_bench_rows(monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 def _parse(argv: list[str]) -> argparse.Namespace:
-    """The verb as ``robocrane`` registers it (robocrane.cli calls the same register)."""
-    from robocrane.sim.cli import register
+    """The verb as ``robocrane`` registers it (robocrane.apps.cli calls the same register)."""
+    from robocrane.apps.cli.sim import register
 
     parser = argparse.ArgumentParser(prog="robocrane")
     register(parser.add_subparsers(dest="command", required=True))
@@ -44,7 +44,7 @@ def test_sim_verb(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_sim_verb_user_errors() -> None:
-    """User errors are RobocraneErrors (robocrane.cli turns them into one line, status 2)."""
+    """User errors are RobocraneErrors (robocrane.apps.cli turns them into one line, status 2)."""
     from robocrane.errors import RobocraneError
 
     for argv, match in ((["sim", "--pose", "3", "0", "0.1", "0", "0", "0"], "cannot hold"),

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from robocrane.cli import main
+from robocrane.apps.cli import main
 from robocrane.studies import evaluate
 from robocrane.studies.engines import DaskEngine, LocalEngine, ProcessEngine, make_engine
 from robocrane.studies.grid import PoseGrid

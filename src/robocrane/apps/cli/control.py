@@ -3,18 +3,14 @@
 from __future__ import annotations
 
 import argparse
-import gc
 import json
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
-from robocrane.errors import RobocraneError
-
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from robocrane.control.scenario import load_scenario, run_scenario, save_trace
+    from robocrane.apps.scenario import load_scenario, run_scenario, save_trace
 
     sc = load_scenario(args.scenario)
     tr, summary, failed = run_scenario(sc)
@@ -42,102 +38,20 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
-def freeze_heap() -> None:
-    """Collect once, then exempt everything allocated so far from the collector.
-
-    Start-up leaves a large heap (numba, MuJoCo, canopen, numpy objects); a
-    full collection traverses all of it and stalls every thread for 60-150 ms
-    on the project's machine, longer than a drive's heartbeat timeout. Frozen,
-    those objects are never traversed again: collections only see what the
-    loop itself allocates, which is little. Call it once the devices are open
-    and the controller has started, before the real-time loop.
-    """
-    gc.collect()
-    gc.freeze()
-
-
-def _open(args: argparse.Namespace) -> tuple[Any, Any, Any]:
-    from robocrane.control.controller import Controller
-    from robocrane.control.simulate import settings_from_profile
-    from robocrane.devices.open import open_devices
-    from robocrane.hwprofile import load_hw_profile
-    from robocrane.model import load_crane
-
-    crane = load_crane(args.model)
-    profile = load_hw_profile(args.hw)
-    devices = open_devices(profile, crane, payload_mass=args.payload)
-    settings = settings_from_profile(profile, crane)
-    ctl = Controller(crane, devices, args.solver, settings, args.payload)
-    return crane, profile, ctl
-
-
 def _cmd_servo(args: argparse.Namespace) -> int:
     """Drop-in servo mode: the controller runs on whatever devices the profile names."""
-    _crane, profile, ctl = _open(args)
-    clock = ctl.devices.clock
-    ctl.start()
-    freeze_heap()
-    if args.servo_on:
-        ctl.command("servo")
-    dt = ctl.dt
-    t_next = clock.now()
-    t_end = None if args.duration is None else t_next + args.duration
-    last_print = -1.0
-    print(f"robocrane servo: {profile.name} ({profile.source}), period {dt * 1000:.1f} ms; "
-          "Ctrl-C stops (zero commands, drives disabled)", file=sys.stderr)
-    try:
-        while t_end is None or t_next < t_end:
-            st = ctl.step()
-            now = clock.now()
-            if now - last_print >= args.print_every:
-                last_print = now
-                xyz = ctl.pose_est[:3, 3]
-                if args.json:
-                    row = {k: v for k, v in st.as_dict().items() if k != "timings_us"}
-                    row["position_m"] = [round(float(v), 5) for v in xyz]
-                    print(json.dumps(row), flush=True)
-                else:
-                    print(f"{now:9.2f} s  {st.mode.name.lower():9s} rate {st.rate:.1f}  at "
-                          f"({xyz[0]:+.3f}, {xyz[1]:+.3f}, {xyz[2]:+.3f}) m  margin "
-                          f"{st.min_margin_n:8.0f} N{'  STALE' if st.stale_input else ''}  "
-                          f"{st.fault}", flush=True)
-            t_next += dt
-            clock.sleep_until(t_next)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        stop_servo(ctl, t_next)
-    return 0
+    from robocrane.apps.servo import open_controller, run_servo
 
-
-def stop_servo(ctl: Any, t_next: float) -> None:
-    """The servo command's end: the stop command, then cycles until the controller has
-    brought the six drives to rest together and disabled them (it does so at
-    ``STOP_TIMEOUT_S`` at the latest; after a latched fault, which ignores the stop,
-    until the fault's halt has brought them to rest), then the drives disabled once
-    more whatever happened, so that the command never leaves a drive enabled — and
-    never removes torque from a drum still turning before the timeout. ``t_next``: the
-    next cycle's start on the devices' clock."""
-    from robocrane.control.controller import STOP_TIMEOUT_S
-
-    clock = ctl.devices.clock
-    dt = ctl.dt
-    ctl.command("stop")
-    deadline = clock.now() + STOP_TIMEOUT_S + 0.5
-    try:
-        ctl.step()  # (a fresh drive status)
-        while (ctl.disable_pending or not ctl.drives_at_rest) and clock.now() < deadline:
-            ctl.step()
-            t_next += dt
-            clock.sleep_until(t_next)
-    finally:
-        ctl.devices.drives.disable()
+    _crane, profile, ctl = open_controller(args.model, args.hw, args.payload, args.solver)
+    return run_servo(ctl, profile, duration_s=args.duration, servo_on=args.servo_on,
+                     print_every_s=args.print_every, json_lines=args.json)
 
 
 def _cmd_friction(args: argparse.Namespace) -> int:
-    from robocrane.control.identification import run_friction_experiment, write_calibration
+    from robocrane.apps.identification import run_friction_experiment, write_calibration
+    from robocrane.apps.servo import freeze_heap, open_controller
 
-    _crane, profile, ctl = _open(args)
+    _crane, profile, ctl = open_controller(args.model, args.hw, args.payload, args.solver)
     ctl.start()
     freeze_heap()
     t0 = time.perf_counter()
@@ -218,4 +132,4 @@ def register(sub: Any) -> None:
     sp.set_defaults(func=_cmd_native)
 
 
-__all__ = ["RobocraneError", "freeze_heap", "register"]
+__all__ = ["register"]

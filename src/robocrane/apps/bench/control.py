@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from robocrane.bench import percentile_row
+from robocrane.apps.bench import percentile_row
 from robocrane.control.controller import STAGES, Controller
 from robocrane.control.qp import GROUPS
 from robocrane.control.settings import ProfileBackend
@@ -60,7 +60,7 @@ NEAR_SCRIPT = [
 
 def _run_near(seconds: float) -> tuple[Any, float]:
     """The near-obstacle case; returns the trace and the share of cycles with rows."""
-    from robocrane.control.simulate import simulate
+    from robocrane.apps.simulate import simulate
     from robocrane.poses import pose_from_xyzrpy
 
     rows: list[int] = []
@@ -84,7 +84,7 @@ def _run(seconds: float, solver: Any, record: bool = False,
          backend: ProfileBackend = "auto") -> tuple[Any, list[Any], str]:
     """The open-space case; returns the trace, the recorded QPs (when ``record``) and
     the profile backend that ran (``backend``: the one asked for)."""
-    from robocrane.control.simulate import settings_from_profile, simulate
+    from robocrane.apps.simulate import settings_from_profile, simulate
     from robocrane.hwprofile import load_hw_profile
     from robocrane.model import load_crane
 
@@ -205,6 +205,6 @@ def run(quick: bool = False, seconds: float | None = None) -> list[dict[str, Any
 
 
 if __name__ == "__main__":  # pragma: no cover
-    from robocrane.bench import format_rows
+    from robocrane.apps.bench import format_rows
 
     print(format_rows(run()))

@@ -1,6 +1,6 @@
 """Benchmark of the batched evaluator and the study engines.
 
-``run(quick)`` returns one row per figure in the format of :mod:`robocrane.bench`:
+``run(quick)`` returns one row per figure in the format of :mod:`robocrane.apps.bench`:
 ``name``, ``unit`` (``ns/pose``), ``median`` and ``p99`` over the repetitions
 (blocks of 10⁶ poses, or whole study runs), ``baseline`` (the same work done
 another way, in the same run, same unit), ``ratio`` = baseline / median (> 1:
@@ -20,7 +20,7 @@ faster than the baseline; for the engines: the speed-up), ``note``, and
    (a shared or throttled virtual machine shows well under 2; the study
    speed-ups cannot beat this).
 
-Run ``python -m robocrane.studies.bench [--quick]`` for a table.
+Run ``python -m robocrane.apps.bench.studies [--quick]`` for a table.
 """
 
 from __future__ import annotations

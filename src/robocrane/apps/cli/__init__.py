@@ -4,8 +4,8 @@ Every verb that computes something takes ``--json`` and prints one JSON
 object. User errors (a bad file, field or value) exit with status 2 and one
 line naming the file, the field and the problem — never a traceback.
 
-Sub-packages add verbs through :data:`EXTENSIONS`: each entry is a module
-path with a ``register(subparsers)`` function that adds its parsers and sets
+The verbs of each area live in a module of this package (:data:`EXTENSIONS`), each
+with a ``register(subparsers)`` function that adds its parsers and sets
 ``func`` on them (a callable taking the parsed namespace, returning an exit
 status).
 """
@@ -30,10 +30,10 @@ EXIT_USAGE = 2
 
 #: modules that add sub-commands (``register(subparsers)``); missing optional ones are skipped
 EXTENSIONS: tuple[str, ...] = (
-    "robocrane.studies.cli",
-    "robocrane.sim.cli",
-    "robocrane.devices.cli",
-    "robocrane.control.cli",
+    "robocrane.apps.cli.studies",
+    "robocrane.apps.cli.sim",
+    "robocrane.apps.cli.devices",
+    "robocrane.apps.cli.control",
 )
 
 
@@ -192,13 +192,13 @@ def _cmd_tensions(args: argparse.Namespace) -> int:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from robocrane.demo import run_demo
+    from robocrane.apps.demo import run_demo
 
     return run_demo(args.model, args.out, json_output=args.json, kind=args.kind)
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from robocrane.bench import run_benchmarks
+    from robocrane.apps.bench import run_benchmarks
 
     return run_benchmarks(args.suite, quick=args.quick, json_output=args.json, model=args.model)
 
@@ -281,6 +281,3 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         return 130
 
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())

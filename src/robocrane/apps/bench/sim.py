@@ -15,7 +15,7 @@ median, p99 and worst wall time of one control period.
 * ``sim.rtf.mobile``: nist-mobile holding its home pose;
 * ``sim.build_s``: building a plant (MJCF, MuJoCo compile, equilibrium).
 
-Run ``python -m robocrane.sim.bench [--quick] [--json]``; :func:`run` returns
+Run ``python -m robocrane.apps.bench.sim [--quick] [--json]``; :func:`run` returns
 the rows for ``robocrane bench``. Timings are wall-clock, so they vary with
 machine load; no test depends on them.
 """
@@ -148,8 +148,8 @@ def format_rows(rows: Sequence[dict[str, Any]]) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m robocrane.sim.bench [--quick] [--json]``."""
-    p = argparse.ArgumentParser(prog="python -m robocrane.sim.bench", description=__doc__)
+    """``python -m robocrane.apps.bench.sim [--quick] [--json]``."""
+    p = argparse.ArgumentParser(prog="python -m robocrane.apps.bench.sim", description=__doc__)
     p.add_argument("--quick", action="store_true", help="2 s of simulated time per case")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     args = p.parse_args(argv)

@@ -183,7 +183,7 @@ def write_calibration(profile_path: str | Path, result: FrictionResult, note: st
     fmt = lambda a: "[" + ", ".join(f"{x:.6g}" for x in a) + "]"  # noqa: E731
     table = (
         "[calibration]\n"
-        "# identified by the automatic friction experiment (robocrane.control.identification)\n"
+        "# identified by the automatic friction experiment (robocrane.apps.identification)\n"
         f"coulomb_nm = {fmt(result.coulomb_nm)}\n"
         f"viscous_nm_s = {fmt(result.viscous_nm_s)}\n"
         f'note = "{note or "friction experiment"}"\n'

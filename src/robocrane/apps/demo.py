@@ -171,7 +171,7 @@ def run_demo(model: str, out: str | Path, *, json_output: bool = False,
     return 0 if summary["all_feasible"] else 1
 
 
-#: the teleoperation script: (t [s], kind, value), see robocrane.control.simulate
+#: the teleoperation script: (t [s], kind, value), see robocrane.apps.simulate
 TELEOP_START = (0.6, -0.3, 4.72, 0.0, 0.0, 0.0)
 TELEOP_SCRIPT: list[tuple[float, str, object]] = [
     (0.0, "button", "servo"),
@@ -200,7 +200,7 @@ TELEOP_PAYLOAD_KG = 150.0
 def run_teleop_demo(model: str, out: str | Path, *, json_output: bool = False,
                     duration_s: float = TELEOP_DURATION_S) -> int:
     """The simulated teleoperation demo; returns an exit status (0 when all went well)."""
-    from robocrane.control.simulate import simulate
+    from robocrane.apps.simulate import simulate
     from robocrane.poses import pose_from_xyzrpy
 
     crane = load_crane(model)

@@ -164,6 +164,6 @@ def register(subparsers: Any) -> None:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    from robocrane.cli import main
+    from robocrane.apps.cli import main
 
     sys.exit(main(["study", *sys.argv[1:]]))

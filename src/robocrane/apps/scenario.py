@@ -136,7 +136,7 @@ def load_scenario(path: str | Path) -> Scenario:
 
 def run_scenario(sc: Scenario) -> tuple[Any, dict[str, Any], list[str]]:
     """Run it; returns ``(trace, summary, failed expectations)``."""
-    from robocrane.control.simulate import simulate
+    from robocrane.apps.simulate import simulate
     from robocrane.model import load_crane
 
     crane = load_crane(sc.model)
