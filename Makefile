@@ -10,11 +10,10 @@ STAMP  := $(VENV)/.installed
 
 .PHONY: demo test bench setup clean
 
-$(STAMP): pyproject.toml src/robocrane/control/ruckig_shim.cpp
+$(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[canopen,dask,dev]'
-	$(VENV)/bin/robocrane native build || echo "warning: the native ruckig shim was not built; the controller runs ruckig's Python binding"
 	touch $(STAMP)
 
 setup: $(STAMP)

@@ -10,11 +10,9 @@ pytest.importorskip("mujoco")
 @pytest.mark.slow
 def test_control_bench_rows() -> None:
     from robocrane.apps.bench import control as bench
-    from robocrane.control import ruckig_native
     from robocrane.control.controller import STAGES
     from robocrane.control.solvers import BACKENDS
 
-    ruckig_native.build()  # (built by the README's set-up: then at once)
     rows = bench.run(quick=True, seconds=0.8)
     by_name = {r["name"]: r for r in rows}
     stages = [f"control cycle stage: {s}" for s in STAGES if s != "total"]
@@ -23,8 +21,6 @@ def test_control_bench_rows() -> None:
     assert total["baseline"] > 0 and total["ratio"] == pytest.approx(
         total["baseline"] / total["median"])
     assert by_name["control cycle stage: qp"]["baseline"] > 0
-    shape = by_name["control cycle stage: shape"]  # native shim beside the Python binding
-    assert shape["profile_backend"] == "native" and shape["baseline"] > 0
     for r in rows:
         assert 0 < r["median"] <= r["p99"], r
     near = by_name["near obstacles: control cycle total"]

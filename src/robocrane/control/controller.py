@@ -17,12 +17,6 @@ The cycle (DESIGN §4), each stage timed on the status:
    (gravity-friction compensation plus a PD on the set-points, or the
    stiffness law through a tension QP) to the D/A path.
 
-With the native profile generator (:mod:`robocrane.control.ruckig_native`)
-stages 5 and 6 and the set-point conversion of 7 are one compiled call
-(:func:`robocrane.control.cycle.finish_stage`); it marks the end of the check
-and of the shape with the clock of :func:`time.perf_counter`, so the stage
-timings keep their meaning.
-
 ``step()`` never raises and allocates nothing beyond what the device and
 solver bindings do: work arrays are built in the constructor; an unexpected
 exception from a device becomes a latched fault, as a NaN reading, an encoder
@@ -40,7 +34,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from robocrane._cabi import perf_counter_clock
 from robocrane._jit import entry_point
 from robocrane.control import cycle, kernels
 from robocrane.control.clearance import ClearanceModel
@@ -121,7 +114,6 @@ _F_SENSE_OUT = cycle.F_OFFSETS["sense_out"]
 _F_FK_INFO = cycle.F_OFFSETS["fk_info"]
 _F_QP_PARAMS = cycle.F_OFFSETS["qp_params"]
 _F_STEP_INFO = cycle.F_OFFSETS["step_info"]
-_F_MARKS = cycle.F_OFFSETS["stage_marks"]
 
 
 @dataclass
@@ -267,8 +259,7 @@ class Controller:
         self.weights = pk.f("weights", s.qp.tracking)
         # (its targets: the check stage's lengths_next and lspeed_target, bound once)
         self.profiles = WinchProfiles(crane, self.dt, state=pk.f("sp_state"),
-                                      targets=(pk.f("lengths_next"), pk.f("lspeed_target")),
-                                      backend=s.profile_backend)
+                                      targets=(pk.f("lengths_next"), pk.f("lspeed_target")))
         payload_half = None if payload_size is None else np.asarray(payload_size, float) / 2.0
         if payload_half is not None and (payload_half.shape != (3,) or
                                          not np.all(payload_half > 0)):
@@ -322,16 +313,6 @@ class Controller:
         self._qp_stage = entry_point(cycle.qp_stage, fb, ib, 0, False)
         self._check_stage = entry_point(cycle.check_stage, fb, ib, False)
         self._output_stage = entry_point(cycle.output_stage, fb, ib)
-        # with the native profile generator and a clock on perf_counter's scale, the check,
-        # shape and output stages run as one compiled call (timing themselves)
-        self._finish_stage: Any = None
-        native = self.profiles.native_entry()
-        clock = perf_counter_clock()
-        if native is not None and clock is not None:
-            isc[cycle.IS_PROFILE_FN], isc[cycle.IS_PROFILE_HANDLE] = native
-            isc[cycle.IS_CLOCK_FN], isc[cycle.IS_CLOCK_ID] = clock
-            isc[cycle.IS_TIMESPEC] = pk.i("timespec").ctypes.data
-            self._finish_stage = entry_point(cycle.finish_stage, fb, ib, False, False)
         self._damper_gain = s.qp.damper_gain
         self._load_kernels()
         self._started = False
@@ -583,16 +564,10 @@ class Controller:
         # lengths_next (the checked pose's cable lengths) and lspeed_target (the snapped
         # cable speeds), the generator's bound targets; output
         position = s.output == "position"
-        finish = self._finish_stage
-        if finish is not None:  # the three compiled in one call (native profiles)
-            code = finish(fb, ib, ok, position)
-            t5 = fv[_F_MARKS]
-            t6 = fv[_F_MARKS + 1]
-        else:
-            self._check_stage(fb, ib, ok)
-            t5 = clock()
-            code = self.profiles.advance()
-            t6 = clock()
+        self._check_stage(fb, ib, ok)
+        t5 = clock()
+        code = self.profiles.advance()
+        t6 = clock()
         st.step_fraction = frac = fv[_F_STEP_INFO]
         if frac > 0.0:
             st.min_margin_n = fv[_F_STEP_INFO + 1]
@@ -609,8 +584,7 @@ class Controller:
             return
         if position:
             # the boards' own trapezoid limits sit above the profile's so they follow it
-            if finish is None:  # (the fused call has converted them already)
-                self._output_stage(fb, ib)  # the profile's set-points -> counts
+            self._output_stage(fb, ib)  # the profile's set-points -> counts
             drives.command_position(self.setpoint_counts, self.board_v_counts,
                                     self.board_a_counts)
         else:

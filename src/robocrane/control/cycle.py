@@ -10,9 +10,6 @@ into them, and each stage (:func:`sense_stage`, :func:`estimate_stage`,
 takes the two buffers (and the few values that belong to a device) and carves
 its arguments out of them by fixed offsets before calling the kernels of
 :mod:`robocrane.control.kernels` and :mod:`robocrane.control.qp` unchanged.
-With the native profile generator, :func:`finish_stage` runs the check, the
-profiles and the output conversion in one call, timing itself with the C
-library's clock (the scale of :func:`time.perf_counter`).
 """
 
 from __future__ import annotations
@@ -20,13 +17,12 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from robocrane._cabi import call_i32_1, call_i32_2
 from robocrane._jit import kernel
 from robocrane._kernels import FK_WORKSPACE, fk_newton
 from robocrane.control.commands import operator_twist
 from robocrane.control.dualqp import workspace_sizes
 from robocrane.control.kernels import SENSE_PARAMS, sense, setpoint_counts
-from robocrane.control.profiles import PROFILE_ERROR, SNAP_M_S
+from robocrane.control.profiles import SNAP_M_S
 from robocrane.control.qp import (
     MAX_CLEARANCE_ROWS,
     N_ROWS,
@@ -48,10 +44,8 @@ GI_FLOATS, GI_INTS = workspace_sizes(N_VARS, N_ROWS)
 #: scalars in the float buffer (``scalars``)
 SCALARS = ("t_min", "t_max", "min_plane_distance", "plane_d", "fk_tol", "fk_max_residual",
            "platform_speed", "platform_angular_speed")
-#: scalars in the int buffer (``iscalars``); the last five are addresses for
-#: :func:`finish_stage` (the C clock, its ``timespec``, the native profile generator)
-ISCALARS = ("bits", "n_cells", "max_halvings", "fk_max_iterations", "clock_fn", "clock_id",
-            "timespec_addr", "profile_fn", "profile_handle")
+#: scalars in the int buffer (``iscalars``)
+ISCALARS = ("bits", "n_cells", "max_halvings", "fk_max_iterations")
 
 F_FIELDS: tuple[tuple[str, tuple[int, ...]], ...] = (
     # constants of the model and the settings
@@ -80,13 +74,10 @@ F_FIELDS: tuple[tuple[str, tuple[int, ...]], ...] = (
     ("lengths_next", (6,)), ("step_info", (4,)), ("lspeed_target", (6,)),
     # shape and output (the profile generator's set-point state, profiles.STATE_SIZE)
     ("sp_state", (19,)),
-    # finish_stage's clock marks (end of the check, end of the shape) [s]
-    ("stage_marks", (2,)),
 )
 I_FIELDS: tuple[tuple[str, tuple[int, ...]], ...] = (
     ("iscalars", (len(ISCALARS),)), ("raw_counts", (6,)), ("last_raw", (6,)),
     ("counts", (6,)), ("cells", (6,)), ("gi_iws", (GI_INTS,)), ("setpoint_counts", (6,)),
-    ("timespec", (2,)),
 )
 
 
@@ -165,7 +156,6 @@ _L_NEXT = F_OFFSETS["lengths_next"]
 _STEP_INFO = F_OFFSETS["step_info"]
 _LS_TARGET = F_OFFSETS["lspeed_target"]
 _SP_POS = F_OFFSETS["sp_state"]  # (its first six: the set-point positions)
-_MARKS = F_OFFSETS["stage_marks"]
 _NV = N_VARS
 _NR = N_ROWS
 _NB = N_VARS + N_ROWS
@@ -182,12 +172,10 @@ _COUNTS = I_OFFSETS["counts"]
 _CELLS = I_OFFSETS["cells"]
 _GI_IWS = I_OFFSETS["gi_iws"]
 _SP_COUNTS = I_OFFSETS["setpoint_counts"]
-_TIMESPEC = I_OFFSETS["timespec"]
 
 (SC_T_MIN, SC_T_MAX, SC_D_MIN, SC_PLANE_D, SC_FK_TOL, SC_FK_MAX_RES, SC_V_PLAT,
  SC_W_PLAT) = range(len(SCALARS))
-(IS_BITS, IS_N_CELLS, IS_MAX_HALVINGS, IS_FK_MAX_IT, IS_CLOCK_FN, IS_CLOCK_ID, IS_TIMESPEC,
- IS_PROFILE_FN, IS_PROFILE_HANDLE) = range(len(ISCALARS))
+(IS_BITS, IS_N_CELLS, IS_MAX_HALVINGS, IS_FK_MAX_IT) = range(len(ISCALARS))
 
 
 class StatePack:
@@ -316,26 +304,3 @@ def _output_counts(fb, ib):  # pragma: no cover - compiled
 def output_stage(fb, ib):  # pragma: no cover - compiled
     """The profile's position set-points → raw counter values (``setpoint_counts``)."""
     _output_counts(fb, ib)
-
-
-@kernel(error_model="python", inline="always")
-def _clock(ib):  # pragma: no cover - compiled
-    """The C library's ``clock_gettime`` of ``time.perf_counter``'s clock, in its seconds."""
-    call_i32_2(ib[_ISC + IS_CLOCK_FN], ib[_ISC + IS_CLOCK_ID], ib[_ISC + IS_TIMESPEC])
-    return float(ib[_TIMESPEC] * 1000000000 + ib[_TIMESPEC + 1]) / 1e9
-
-
-@kernel(error_model="python")
-def finish_stage(fb, ib, qp_ok, position):  # pragma: no cover - compiled
-    """The check, shape and (``position`` output) output stages in one call, with the
-    native profile generator (:mod:`robocrane.control.ruckig_native`, by the addresses
-    in ``iscalars``): :func:`check_stage`, one cycle of the profiles, then — unless the
-    generator rejected its input — :func:`output_stage`. ``stage_marks`` get the clock at
-    the end of the check and of the shape; returns the generator's ``PROFILE_*``."""
-    _check(fb, ib, qp_ok)
-    fb[_MARKS] = _clock(ib)
-    code = call_i32_1(ib[_ISC + IS_PROFILE_FN], ib[_ISC + IS_PROFILE_HANDLE])
-    fb[_MARKS + 1] = _clock(ib)
-    if position and code != PROFILE_ERROR:
-        _output_counts(fb, ib)
-    return code

@@ -9,11 +9,10 @@ the set-points for the drives. Limits come from the model (cable speed,
 acceleration, jerk). ruckig's free version enforces no position limits and in
 velocity mode ignores the velocity limit: those are the QP's job.
 
-Two backends compute the same profiles, bit for bit: ruckig's Python binding
-(``python``) and the shim of :mod:`robocrane.control.ruckig_native`
-(``native``), ruckig compiled from its own sources and called without Python
-lists in between — in the control cycle it costs several microseconds less.
-``auto`` takes the native one when it is built.
+The generator is ruckig's Python binding: a same-run A/B against a native build
+of the same ruckig sources called from compiled code measured 17.1 against
+18.1 µs for the shape stage (1.1×, about 2 % of the cycle) — not worth a
+compiler step in the set-up.
 """
 
 from __future__ import annotations
@@ -25,7 +24,6 @@ from numpy.typing import NDArray
 from ruckig import InputParameter, OutputParameter, Result, Ruckig, RuckigError, Synchronization
 
 from robocrane._jit import exact_array
-from robocrane.control import ruckig_native
 from robocrane.crane import Crane
 from robocrane.errors import RobocraneError
 
@@ -42,9 +40,6 @@ PROFILE_ERROR = 2
 STATE_SIZE = 19
 """Set-point state: position [0, 6), velocity [6, 12), acceleration [12, 18) and the
 last calculation's duration [µs] at 18."""
-
-BACKENDS = ("auto", "native", "python")
-"""Profile generator backends (see the module docstring)."""
 
 _SIX = struct.Struct("=6d")
 """Six native float64 (the set-point arrays' bytes)."""
@@ -64,21 +59,15 @@ class WinchProfiles:
         targets: optional C-contiguous float64 ``(6,)`` arrays (target lengths,
             target speeds) that :meth:`advance` reads; by default its own, which
             :meth:`update` fills.
-        backend: ``auto``, ``native`` or ``python`` (see the module docstring).
 
     Raises:
-        RobocraneError: ``backend="native"`` and the shim is not built, or a bad
-            backend name or storage.
+        RobocraneError: bad storage.
     """
 
     def __init__(self, crane: Crane, dt: float, state: FloatArray | None = None,
-                 targets: tuple[FloatArray, FloatArray] | None = None,
-                 backend: str = "auto") -> None:
+                 targets: tuple[FloatArray, FloatArray] | None = None) -> None:
         lim = crane.limits
         assert lim is not None  # validated by the controller's constructor
-        if backend not in BACKENDS:
-            raise RobocraneError(f"profile backend must be one of {', '.join(BACKENDS)}, "
-                                 f"got {backend!r}")
         self.dt = float(dt)
         self._state = np.zeros(STATE_SIZE) if state is None else state
         if targets is None:
@@ -93,29 +82,9 @@ class WinchProfiles:
         self._velocity = self._state[6:12]
         self._acceleration = self._state[12:18]
         limits = (lim.cable_speed_m_s, lim.cable_accel_m_s2, lim.cable_jerk_m_s3)
-        native = None if backend == "python" else ruckig_native.load()
-        if backend == "native" and native is None:
-            raise RobocraneError("profile backend native: the ruckig shim is not built for "
-                                 f"this environment (robocrane native build; expected "
-                                 f"{ruckig_native.library_path()})")
-        self._native = native
-        self._handle = None
-        # (python backend: velocity, acceleration and the duration are copied out of
-        # ruckig only when asked for — the position output needs none of them)
+        # (velocity, acceleration and the duration are copied out of ruckig only when
+        # asked for — the position output needs none of them)
         self._fresh = False
-        self._limits = np.array(limits)
-        # the compiled call: one argument (the handle), the arrays bound at creation
-        if native is not None:
-            self.backend = "native"
-            self._handle = native.create(self.dt, self._limits.ctypes.data,
-                                         self.target_position.ctypes.data,
-                                         self.target_velocity.ctypes.data,
-                                         self._state.ctypes.data)
-            if not self._handle:
-                raise RobocraneError("the native ruckig shim could not create a generator")
-            self._native_update = native.update
-            return
-        self.backend = "python"
         self._otg = Ruckig(6, self.dt)
         self._inp = InputParameter(6)
         self._out = OutputParameter(6)
@@ -129,20 +98,6 @@ class WinchProfiles:
         self._pos_view = self._pos_bytes.cast("d")
         self._vel_bytes = memoryview(self._velocity.data).cast("B")
         self._acc_bytes = memoryview(self._acceleration.data).cast("B")
-
-    def native_entry(self) -> tuple[int, int] | None:
-        """``(address of the shim's rc_update, generator handle)`` for compiled code that
-        runs the cycle itself (``int rc_update(handle)``, returning ``PROFILE_*``); None
-        with the Python binding. Valid while this object lives."""
-        if self._handle is None:
-            return None
-        return self._native.update_address, int(self._handle)  # type: ignore[union-attr]
-
-    def __del__(self) -> None:
-        handle = getattr(self, "_handle", None)
-        if handle:
-            self._handle = None
-            self._native.destroy(handle)  # type: ignore[union-attr]
 
     @property
     def velocity(self) -> FloatArray:
@@ -177,9 +132,6 @@ class WinchProfiles:
         self.position[:] = lengths
         self._velocity[:] = 0.0
         self._acceleration[:] = 0.0
-        if self._handle is not None:
-            self._native.reset(self._handle)  # type: ignore[union-attr]
-            return
         self._fresh = False
         self._inp.current_position = self.position.tolist()
         self._inp.current_velocity = [0.0] * 6
@@ -203,8 +155,6 @@ class WinchProfiles:
             ``PROFILE_OK``, ``PROFILE_FINISHED`` (target reached) or
             ``PROFILE_ERROR`` (ruckig rejected the input; the set-points hold).
         """
-        if self._handle is not None:
-            return self._native_update(self._handle)
         inp = self._inp
         inp.target_position = self.target_position.tolist()
         inp.target_velocity = self.target_velocity.tolist()

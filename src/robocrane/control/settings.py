@@ -18,7 +18,6 @@ from robocrane.control.qp import QPWeights
 from robocrane.errors import RobocraneError
 
 OutputMode = Literal["position", "velocity", "torque"]
-ProfileBackend = Literal["auto", "native", "python"]
 
 
 @dataclass(frozen=True)
@@ -62,9 +61,6 @@ class ControllerSettings:
             (0 = PD only; the friction experiment turns it on).
         torque_bandwidth_hz, torque_damping_ratio: the cable-space PD of the torque
             output (set-point tracking in torque control).
-        profile_backend: ruckig through its Python binding (``python``), through the
-            native shim (``native``, see :mod:`robocrane.control.ruckig_native`), or
-            the shim when it is built (``auto``); the profiles are the same bit for bit.
     """
 
     period_s: float = 0.001
@@ -94,7 +90,6 @@ class ControllerSettings:
     torque_integral_1_s: float = 0.0
     torque_bandwidth_hz: float = 4.0
     torque_damping_ratio: float = 0.9
-    profile_backend: ProfileBackend = "auto"
 
     def validate(self) -> None:
         """Raise :class:`RobocraneError` naming the first bad setting."""
@@ -110,9 +105,6 @@ class ControllerSettings:
                 raise bad(name, f"must be a positive number, got {v!r}")
         if self.output not in ("position", "velocity", "torque"):
             raise bad("output", f"must be position, velocity or torque, got {self.output!r}")
-        if self.profile_backend not in ("auto", "native", "python"):
-            raise bad("profile_backend",
-                      f"must be auto, native or python, got {self.profile_backend!r}")
         if not 0.0 <= self.rate <= 1.0:
             raise bad("rate", f"must be within [0, 1], got {self.rate}")
         if self.period_s > 0.1:

@@ -18,7 +18,6 @@ cycles is excluded (each stage is timed inside :meth:`Controller.step`).
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from typing import Any
 
@@ -27,7 +26,6 @@ import numpy as np
 from robocrane.apps.bench import percentile_row
 from robocrane.control.controller import STAGES, Controller
 from robocrane.control.qp import GROUPS
-from robocrane.control.settings import ProfileBackend
 from robocrane.control.solvers import (
     BACKENDS,
     DEFAULT_SOLVER,
@@ -80,28 +78,19 @@ def _run_near(seconds: float) -> tuple[Any, float]:
     return tr, float(np.mean(np.array(rows) > 0)) if rows else 0.0
 
 
-def _run(seconds: float, solver: Any, record: bool = False,
-         backend: ProfileBackend = "auto") -> tuple[Any, list[Any], str]:
-    """The open-space case; returns the trace, the recorded QPs (when ``record``) and
-    the profile backend that ran (``backend``: the one asked for)."""
-    from robocrane.apps.simulate import settings_from_profile, simulate
-    from robocrane.hwprofile import load_hw_profile
-    from robocrane.model import load_crane
+def _run(seconds: float, solver: Any, record: bool = False) -> tuple[Any, list[Any]]:
+    """The open-space case; returns the trace and the recorded QPs (when ``record``)."""
+    from robocrane.apps.simulate import simulate
 
     log: list[Any] = []
-    used: list[str] = []
 
     def hook(ctl: Controller) -> None:
-        used.append(ctl.profiles.backend)
         if record:
             ctl.qp_log = log
 
-    crane = load_crane("nist-large")
-    settings = dataclasses.replace(settings_from_profile(load_hw_profile(), crane),
-                                   profile_backend=backend)
-    tr = simulate(crane, SCRIPT, duration_s=seconds, payload_mass=200.0, solver=solver,
-                  settings=settings, on_controller=hook)
-    return tr, log, used[0]
+    tr = simulate("nist-large", SCRIPT, duration_s=seconds, payload_mass=200.0, solver=solver,
+                  on_controller=hook)
+    return tr, log
 
 
 def violation(c: np.ndarray, lower: np.ndarray, upper: np.ndarray, x: np.ndarray) -> float:
@@ -162,12 +151,9 @@ def run(quick: bool = False, seconds: float | None = None) -> list[dict[str, Any
     # the timed run records nothing: copying the five QP arrays every cycle (for the solver
     # comparison) is not part of the cycle; the seeded simulation repeats the same QPs in
     # a second, recording run
-    tr, _, backend = _run(seconds, DEFAULT_SOLVER)
-    _, qps, _ = _run(seconds, DEFAULT_SOLVER, record=True)
-    base, _, _ = _run(seconds, RebuildSolver("osqp"))
-    # the shape stage's own baseline: the same cycle with ruckig's Python binding
-    binding = _run(seconds, DEFAULT_SOLVER, backend="python")[0] \
-        if backend == "native" else None
+    tr, _ = _run(seconds, DEFAULT_SOLVER)
+    _, qps = _run(seconds, DEFAULT_SOLVER, record=True)
+    base, _ = _run(seconds, RebuildSolver("osqp"))
     rows = []
     steady = tr.t > 0.1
     timings = tr.status.timings_s[steady]
@@ -177,16 +163,6 @@ def run(quick: bool = False, seconds: float | None = None) -> list[dict[str, Any
             row = percentile_row(f"control cycle total ({DEFAULT_SOLVER})", timings[:, i], "us",
                                  btimes[:, i], "baseline: qpsolvers.solve_qp osqp rebuilt "
                                  "every cycle")
-        elif stage == "shape":
-            if binding is not None:
-                row = percentile_row("control cycle stage: shape", timings[:, i], "us",
-                                     binding.status.timings_s[binding.t > 0.1, i],
-                                     "native ruckig shim; baseline: ruckig's Python binding")
-            else:
-                row = percentile_row("control cycle stage: shape", timings[:, i], "us",
-                                     note="ruckig's Python binding (the native shim is not "
-                                     "built: robocrane native build)")
-            row["profile_backend"] = backend
         else:
             row = percentile_row(f"control cycle stage: {stage}", timings[:, i], "us",
                                  btimes[:, i] if stage == "qp" else None)

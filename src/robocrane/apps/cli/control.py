@@ -72,23 +72,6 @@ def _cmd_friction(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_native(args: argparse.Namespace) -> int:
-    from robocrane.control import ruckig_native
-
-    if args.action == "path":
-        path = ruckig_native.library_path()
-        built = path.exists()
-        if args.json:
-            print(json.dumps({"path": str(path), "built": built}))
-        else:
-            print(f"{path} ({'built' if built else 'not built'})")
-        return 0
-    path = ruckig_native.build(force=args.force, verbose=not args.json)
-    if args.json:
-        print(json.dumps({"path": str(path), "built": True}))
-    return 0
-
-
 def register(sub: Any) -> None:
     """Add the controller's verbs to the ``robocrane`` command line."""
     from robocrane.control.solvers import DEFAULT_SOLVER
@@ -122,14 +105,6 @@ def register(sub: Any) -> None:
             sp.add_argument("--write", action="store_true",
                             help="write the result into the profile's [calibration]")
             sp.add_argument("--note", default="", help="note stored with the calibration")
-
-    help_ = "build (or locate) the native ruckig shim of the profile generator"
-    sp = sub.add_parser("native", help=help_, description=help_ + " (needs g++ and pip's "
-                        "access to ruckig's source package)")
-    sp.add_argument("action", choices=("build", "path"))
-    sp.add_argument("--force", action="store_true", help="rebuild even if it is built")
-    sp.add_argument("--json", action="store_true")
-    sp.set_defaults(func=_cmd_native)
 
 
 __all__ = ["register"]
