@@ -21,11 +21,19 @@ latches it as a fault); the plant's use NumPy's.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from typing import Any, TypeVar, cast
 
 import numpy as np
 from numba import njit, typeof
+from numba.core.errors import NumbaExperimentalFeatureWarning
+
+# the QP's constraint blocks are a tuple of kernels unrolled at compile time
+# (robocrane.control.core.qp.fill_rows): numba types them as function values and says
+# so on every compilation of a caller
+warnings.filterwarnings("ignore", message="First-class function type feature is experimental",
+                        category=NumbaExperimentalFeatureWarning)
 
 F = TypeVar("F", bound=Callable[..., Any])
 

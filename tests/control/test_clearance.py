@@ -8,8 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from robocrane.control import kernels
-from robocrane.control.clearance import ClearanceModel
+from robocrane.control.clearance import ClearanceModel, kernels
 from robocrane.crane import Crane
 from robocrane.poses import integrate_twist, pose_from_xyzrpy
 

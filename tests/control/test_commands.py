@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from robocrane.control.commands import FRAME_NAMES, operator_twist
+from robocrane.control.core.decide import operator_twist
+from robocrane.control.modes import FRAME_NAMES
 from robocrane.poses import compose_increment, integrate_twist, pose_error, pose_from_xyzrpy
 
 TOOL = pose_from_xyzrpy(1.2, 0.0, 0.6, 0.0, math.pi / 2, 0.0)

@@ -67,12 +67,12 @@ def test_cycle_allocates_little_and_retains_nothing(near_obstacle: bool) -> None
 
 
 RARE_PATHS = """
-from robocrane.control import kernels
-from robocrane.control.compensation import compensation_torques
+from robocrane.control.core.check import check_step
+from robocrane.control.core.statics import tension_state
+from robocrane.control.torque import compensation_torques
 from robocrane.control.settings import ControllerSettings
 from robocrane.apps.simulate import simulate
-fns = [kernels.tension_state, kernels.check_step, compensation_torques,
-       kernels.setpoint_counts]
+fns = [tension_state, check_step, compensation_torques]
 loaded = []
 hook = lambda ctl: loaded.append([len(f.signatures) for f in fns])
 stiff = [(0.0, "button", "servo"), (0.05, "button", "stiffness"),

@@ -9,9 +9,10 @@ import pytest
 
 import robocrane
 from robocrane.apps.identification import run_friction_experiment, write_calibration
-from robocrane.apps.simulate import settings_from_profile, simulate
+from robocrane.apps.simulate import simulate
 from robocrane.config import read_toml
 from robocrane.control.controller import Controller, Devices
+from robocrane.control.settings import settings_from_profile
 from robocrane.crane import Crane
 from robocrane.devices.scripted import ScriptedOperatorInput
 from robocrane.hwprofile import load_hw_profile

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from robocrane.control.clearance import ClearanceModel
-from robocrane.control.kernels import STATE_OK, check_step, tension_state
+from robocrane.control.core.check import CHECK_WORKSPACE, check_step
+from robocrane.control.core.statics import STATE_OK, STATICS_WORKSPACE, tension_state
 from robocrane.crane import Crane
 from robocrane.poses import integrate_twist
 from robocrane.statics import tension_jacobian
@@ -22,7 +23,7 @@ def test_tension_state_matches_statics(crane: Crane) -> None:
     m, com = 200.0 if crane.name == "nist-large" else 20.0, np.array([0.05, 0.0, 0.3])
     masses, coms = _loads(crane, m, com)
     w, lengths, t, jac, ws = (np.empty((6, 6)), np.empty(6), np.empty(6), np.empty((6, 6)),
-                              np.empty(150))
+                              np.empty(STATICS_WORKSPACE))
     for pose in random_poses(crane, rng, 20):
         st = tension_state(pose, crane.base_points, crane.platform_points, crane.gravity, masses,
                            coms, np.zeros(6), w, lengths, t, jac, ws)
@@ -38,7 +39,7 @@ def test_check_step_never_accepts_an_infeasible_pose(large: Crane) -> None:
     rng = np.random.default_rng(41)
     masses, coms = _loads(large, 400.0, np.zeros(3))
     n, d = large.upper_plane()
-    out_pose, out_t, ws = np.empty((4, 4)), np.empty(6), np.empty(120)
+    out_pose, out_t, ws = np.empty((4, 4)), np.empty(6), np.empty(CHECK_WORKSPACE)
     full = shortened = 0
     for pose in random_poses(large, rng, 200, payload_mass=400.0):
         xi = rng.normal(size=6) * np.array([2.0, 2.0, 2.0, 0.6, 0.6, 0.6])
@@ -85,7 +86,7 @@ def test_broad_phase_matches_numpy_reference(large: Crane) -> None:
     """The compiled broad phase equals a plain numpy evaluation on random poses, and the
     obstacle boxes are really reached (some gaps below the clearance horizon)."""
 
-    from robocrane.control.kernels import broad_phase
+    from robocrane.control.clearance.kernels import broad_phase
 
     rng = np.random.default_rng(44)
     model = ClearanceModel(large, np.array([0.3, 0.3, 0.4]), np.array([0.0, 0.0, 0.5]))
@@ -106,7 +107,12 @@ def test_tension_kernels_are_the_library_arithmetic_bit_for_bit() -> None:
     """One factorisation for seven right-hand sides and the register-held geometric
     stiffness give exactly what ``solve6`` and ``geometric_stiffness_into`` give."""
     from robocrane._kernels import geometric_stiffness_into, solve6, structure_into
-    from robocrane.control.kernels import geometric_stiffness, lu6, lu6_solve, lu6_solve_columns
+    from robocrane.control.core.statics import (
+        geometric_stiffness,
+        lu6,
+        lu6_solve,
+        lu6_solve_columns,
+    )
 
     rng = np.random.default_rng(42)
     a = rng.normal(size=(6, 3)) * 3.0

@@ -8,11 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from robocrane.control.profiles import (
+from robocrane.control.core.shape import (
     PROFILE_ERROR,
     PROFILE_FINISHED,
     PROFILE_OK,
-    STATE_SIZE,
     WinchProfiles,
 )
 from robocrane.errors import RobocraneError
@@ -125,9 +124,10 @@ def test_reset_starts_at_rest(crane) -> None:
 
 def test_bound_storage_and_targets(crane) -> None:
     """The controller's way: state and targets are its arrays; advance() reads them."""
-    state = np.zeros(STATE_SIZE + 4)[2:2 + STATE_SIZE]
+    state = np.zeros(22)[2:20]
+    setpoints = (state[0:6], state[6:12], state[12:18])
     tp, tv = np.full(6, 10.05), np.zeros(6)
-    gen = WinchProfiles(crane, DT, state=state, targets=(tp, tv))
+    gen = WinchProfiles(crane, DT, setpoints=setpoints, targets=(tp, tv))
     gen.reset(np.full(6, 10.0))
     assert gen.advance() == PROFILE_OK
     assert np.shares_memory(gen.position, state) and state[0] > 10.0
@@ -140,6 +140,7 @@ def test_bound_storage_and_targets(crane) -> None:
     gen.advance()
     assert np.array_equal(gen.position, ref.position)
     with pytest.raises(RobocraneError, match="C-contiguous float64"):
-        WinchProfiles(crane, DT, state=np.zeros(STATE_SIZE, dtype=np.float32))
+        WinchProfiles(crane, DT, setpoints=(np.zeros(6, dtype=np.float32), np.zeros(6),
+                                            np.zeros(6)))
     with pytest.raises(RobocraneError, match="C-contiguous float64"):
         WinchProfiles(crane, DT, targets=(np.zeros(12)[::2], np.zeros(6)))

@@ -30,8 +30,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from robocrane.apps.simulate import settings_from_profile
 from robocrane.control.controller import Controller, Mode
+from robocrane.control.settings import settings_from_profile
 from robocrane.devices.open import HardwareDevices, open_devices
 from robocrane.devices.spaceball_emulator import SpaceballEmulator
 from robocrane.hwprofile import HW_DIR, HardwareProfileError, load_hw_profile, load_hw_profile_data

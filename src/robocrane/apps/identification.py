@@ -15,7 +15,7 @@ Procedure (:func:`run_friction_experiment`):
    ``τ_f = τ_applied − (r/N)·t − J·ω̇`` (the torque the controller applied minus
    what the cable tension t needs: measured by the load cells when there are
    some, else the statics at the estimated pose; ω̇ ≈ 0 at constant speed);
-4. it fits ``τ_f = τ_c·σ(ω) + b·ω`` per winch (:func:`~robocrane.control.compensation.fit_friction`)
+4. it fits ``τ_f = τ_c·σ(ω) + b·ω`` per winch (:func:`fit_friction`)
    and can write the result into the hardware profile's ``[calibration]``
    (:func:`write_calibration`).
 """
@@ -31,10 +31,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from robocrane.control import kernels
-from robocrane.control.compensation import fit_friction
 from robocrane.control.controller import Controller
+from robocrane.control.core.statics import STATICS_WORKSPACE, tension_state
 from robocrane.control.modes import Mode
+from robocrane.control.torque import OMEGA_EPS_RAD_S
 from robocrane.errors import RobocraneError
 
 FloatArray = NDArray[np.float64]
@@ -103,7 +103,7 @@ def run_friction_experiment(
     samples_t: list[FloatArray] = []
     tens = np.empty(6)
     wmat, lengths, jac = np.empty((6, 6)), np.empty(6), np.empty((6, 6))
-    ws = np.empty(150)
+    ws = np.empty(STATICS_WORKSPACE)
     try:
         ctl.command("servo")
         _run(ctl, clock, 0.5, None)
@@ -129,7 +129,7 @@ def run_friction_experiment(
                         if len(ctl.cells):  # measured tensions: the best gravity estimate
                             tens[:] = ctl.t_meas
                         else:
-                            kernels.tension_state(ctl.pose_est, crane.base_points,
+                            tension_state(ctl.pose_est, crane.base_points,
                                                   crane.platform_points, crane.gravity,
                                                   ctl.masses, ctl.coms, ctl.extra, wmat,
                                                   lengths, tens, jac, ws)
@@ -197,3 +197,42 @@ def write_calibration(profile_path: str | Path, result: FrictionResult, note: st
         raise RobocraneError("refusing to write a non-finite friction calibration")
     p.write_text(text)
     load_hw_profile(p)  # validate what was written
+
+
+def fit_friction(omega: FloatArray, torque: FloatArray,
+                 omega_eps: float = OMEGA_EPS_RAD_S) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Least-squares Coulomb + viscous friction per winch.
+
+    Args:
+        omega: ``(K, 6)`` haul-in motor speeds of K constant-speed samples [rad/s].
+        torque: ``(K, 6)`` friction torques (measured minus gravity and inertia) [N·m].
+        omega_eps: the smoothing speed used by :func:`compensation_torques`.
+
+    Returns:
+        ``(coulomb (6,) [N·m], viscous (6,) [N·m·s], rms residual (6,) [N·m])``.
+
+    Raises:
+        RobocraneError: fewer than two distinct speeds per winch, or both
+            directions missing (the Coulomb and viscous terms cannot be told apart).
+    """
+    w = np.asarray(omega, dtype=np.float64)
+    tau = np.asarray(torque, dtype=np.float64)
+    if w.shape != tau.shape or w.ndim != 2 or w.shape[1] != 6:
+        raise RobocraneError(f"omega and torque must both be (K, 6), got {w.shape}, {tau.shape}")
+    coulomb = np.empty(6)
+    viscous = np.empty(6)
+    rms = np.empty(6)
+    for i in range(6):
+        wi, ti = w[:, i], tau[:, i]
+        ok = np.isfinite(wi) & np.isfinite(ti)
+        wi, ti = wi[ok], ti[ok]
+        if len(np.unique(np.round(wi, 6))) < 2 or not (np.any(wi > 0) and np.any(wi < 0)):
+            raise RobocraneError(
+                f"friction fit for winch {i + 1} needs samples at two or more speeds in both "
+                "directions"
+            )
+        a = np.column_stack([np.tanh(wi / omega_eps), wi])
+        sol, *_ = np.linalg.lstsq(a, ti, rcond=None)
+        coulomb[i], viscous[i] = max(sol[0], 0.0), max(sol[1], 0.0)
+        rms[i] = float(np.sqrt(np.mean((a @ sol - ti) ** 2)))
+    return coulomb, viscous, rms

@@ -32,8 +32,8 @@ def freeze_heap() -> None:
 def open_controller(model: str, hw: str, payload_kg: float, solver: str) -> tuple[Any, Any, Any]:
     """``(crane, profile, controller)`` for a model, a hardware profile (name or path), the
     payload the controller is told of, and a solver profile."""
-    from robocrane.apps.simulate import settings_from_profile
     from robocrane.control.controller import Controller
+    from robocrane.control.settings import settings_from_profile
     from robocrane.devices.open import open_devices
     from robocrane.hwprofile import load_hw_profile
     from robocrane.model import load_crane

@@ -39,8 +39,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from robocrane.control.controller import STAGES, Controller, Devices, StepStatus
-from robocrane.control.modes import MODE_NAMES, Mode, valid_command
-from robocrane.control.settings import ControllerSettings
+from robocrane.control.modes import Mode, valid_command
+from robocrane.control.settings import ControllerSettings, settings_from_profile
 from robocrane.control.solvers import DEFAULT_SOLVER
 from robocrane.crane import Crane
 from robocrane.errors import RobocraneError
@@ -356,26 +356,9 @@ class _Recorder:
         self.fault[k] = st.fault
 
     def finish(self) -> Trace:
-        names = np.array([MODE_NAMES[Mode(m)] for m in range(len(Mode))])
+        names = np.array([m.label for m in sorted(Mode)])
         status = StatusTrace(self.frac, self.margin, self.limiting, self.active, self.qp_ok,
                              self.stale, self.fk_it, self.timings, self.fault, self.frame,
                              self.rate)
         return Trace(self.t, self.pose, self.est, self.cmd, self.lcmd, self.lmeas, self.tens,
                      self.fz, names[self.mode], status)
-
-
-def settings_from_profile(profile: Any, crane: Crane) -> ControllerSettings:
-    """Controller settings from a hardware profile (period, timeouts, buttons, friction)."""
-    buttons = {int(k): _button_command(v) for k, v in profile.buttons.items()}
-    cal = profile.calibration
-    return ControllerSettings(
-        period_s=float(profile.period_s),
-        operator_timeout_s=float(profile.timeouts.operator_timeout_s),
-        buttons=buttons,
-        friction_coulomb_nm=None if cal is None else tuple(float(x) for x in cal.coulomb_nm),
-        friction_viscous_nm_s=None if cal is None else tuple(float(x) for x in cal.viscous_nm_s),
-    )
-
-
-def _button_command(action: str) -> str:
-    return action

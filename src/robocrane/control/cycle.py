@@ -1,306 +1,312 @@
-"""The controller's per-cycle state in two contiguous buffers, and one compiled call per stage.
+"""The hot path: one control cycle's stages on the controller's state.
 
-Every argument of a compiled call costs its type dispatch and unboxing (about
-0.3–0.5 µs each on the target machine), and every distinct array a cycle
-touches is another object for the caches to hold. So the arrays the compiled
-stages read and write live in one float64 buffer and one int64 buffer
-(:class:`StatePack`); the controller keeps its familiar attributes as *views*
-into them, and each stage (:func:`sense_stage`, :func:`estimate_stage`,
-:func:`qp_stage`, :func:`check_stage`, :func:`output_stage`) is one call that
-takes the two buffers (and the few values that belong to a device) and carves
-its arguments out of them by fixed offsets before calling the kernels of
-:mod:`robocrane.control.kernels` and :mod:`robocrane.control.qp` unchanged.
+:class:`Cycle` owns the state (:class:`~robocrane.control.core.state.StatePack`) and
+calls the compiled stages of :mod:`robocrane.control.core` in the order of the flow —
+:meth:`~Cycle.sense`, :meth:`~Cycle.estimate`, :meth:`~Cycle.operator_twist`,
+:meth:`~Cycle.solve_qp`, :meth:`~Cycle.check`, :meth:`~Cycle.shape`,
+:meth:`~Cycle.output_counts` — plus the persistent objects they use (the QP solver,
+the profile generator, the clearance model). It knows nothing of modes or devices:
+the :class:`~robocrane.control.controller.Controller` reads the devices, decides what
+the mode asks for, and calls these in turn. None of them allocates, raises or does I/O.
+
+Each stage that takes only the state is called through its compiled entry point
+(:func:`robocrane._jit.entry_point`: no type dispatch per call); the arrays it works
+on are named views of the state, set up once here and exposed as attributes.
 """
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
-from robocrane._jit import kernel
-from robocrane._kernels import FK_WORKSPACE, fk_newton
-from robocrane.control.commands import operator_twist
-from robocrane.control.dualqp import workspace_sizes
-from robocrane.control.kernels import SENSE_PARAMS, sense, setpoint_counts
-from robocrane.control.profiles import SNAP_M_S
-from robocrane.control.qp import (
-    MAX_CLEARANCE_ROWS,
-    N_ROWS,
-    N_VARS,
-    PARAMS,
-    finish_qp_step,
-    prepare_solve_qp,
-)
-from robocrane.control.views import view2d
+from robocrane._jit import entry_point
+from robocrane.control.clearance import ClearanceModel
+from robocrane.control.core import check, decide, estimate, output, qp, sense
+from robocrane.control.core.shape import WinchProfiles
+from robocrane.control.core.state import StatePack
+from robocrane.control.settings import ControllerSettings
+from robocrane.control.solvers import STATUS_OK, GoldfarbIdnaniSolver, QPSolver
+from robocrane.crane import Crane
+from robocrane.devices.interfaces import STOPPING_FAULTS
+from robocrane.errors import RobocraneError
 
-N_CHANNELS = 16
-"""A/D channels the controller reads."""
-# (numba's on-disk cache checks only a function's own source file: the offsets below are
-# compiled into this module's stage functions as constants, and the kernels they call
-# are linked in. A change of the layout or of a kernel in another module must come
-# with an edit of this file, or a stale cache keeps the old offsets and code.)
-GI_FLOATS, GI_INTS = workspace_sizes(N_VARS, N_ROWS)
+FloatArray = NDArray[np.float64]
 
-#: scalars in the float buffer (``scalars``)
-SCALARS = ("t_min", "t_max", "min_plane_distance", "plane_d", "fk_tol", "fk_max_residual",
-           "platform_speed", "platform_angular_speed")
-#: scalars in the int buffer (``iscalars``)
-ISCALARS = ("bits", "n_cells", "max_halvings", "fk_max_iterations")
-
-F_FIELDS: tuple[tuple[str, tuple[int, ...]], ...] = (
-    # constants of the model and the settings
-    ("base_points", (6, 3)), ("platform_points", (6, 3)), ("gravity", (3,)), ("masses", (2,)),
-    ("coms", (2, 3)), ("extra", (6,)), ("plane_n", (3,)), ("home_lengths", (6,)),
-    ("cpm", (6,)), ("weights", (6,)), ("qp_params", (len(PARAMS),)),
-    ("sense_params", (len(SENSE_PARAMS),)), ("scalars", (len(SCALARS),)),
-    ("gi_settings", (3,)),
-    # sense
-    ("lengths_meas", (6,)), ("lengths_prev", (6,)), ("lspeed_meas", (6,)),
-    ("analog_buf", (N_CHANNELS,)), ("t_meas", (6,)), ("axes", (6,)), ("sense_out", (3,)),
-    # estimate
-    ("pose_est", (4, 4)), ("pose_guess", (4, 4)), ("fk_info", (3,)), ("fk_ws", (FK_WORKSPACE,)),
-    # decide
-    ("tool_pose", (4, 4)),
-    # qp
-    ("pose_cmd", (4, 4)), ("w_mat", (6, 6)), ("lengths_cmd", (6,)), ("tensions_cmd", (6,)),
-    ("j_t", (6, 6)), ("ws_state", (150,)), ("attach_r", (6, 3)), ("plane_dist", (6,)),
-    ("t_lo_est", (6,)), ("t_hi_est", (6,)), ("h", (N_VARS, N_VARS)), ("g", (N_VARS,)),
-    ("c", (N_ROWS, N_VARS)), ("lower", (N_VARS + N_ROWS,)), ("upper", (N_VARS + N_ROWS,)),
-    ("xi_des", (6,)), ("xi_prev", (6,)), ("lspeed_prev", (6,)),
-    ("clear_grad", (MAX_CLEARANCE_ROWS, 6)), ("clear_d", (MAX_CLEARANCE_ROWS,)),
-    ("x", (N_VARS,)), ("gi_ws", (GI_FLOATS,)), ("gi_scratch", (N_VARS,)), ("xi", (6,)),
-    # check
-    ("pose_next", (4, 4)), ("tensions_next", (6,)), ("ws_check", (120,)), ("lspeed_cmd", (6,)),
-    ("lengths_next", (6,)), ("step_info", (4,)), ("lspeed_target", (6,)),
-    # shape and output (the profile generator's set-point state, profiles.STATE_SIZE)
-    ("sp_state", (19,)),
-)
-I_FIELDS: tuple[tuple[str, tuple[int, ...]], ...] = (
-    ("iscalars", (len(ISCALARS),)), ("raw_counts", (6,)), ("last_raw", (6,)),
-    ("counts", (6,)), ("cells", (6,)), ("gi_iws", (GI_INTS,)), ("setpoint_counts", (6,)),
-)
+FK_TOL_M = 1e-10
+"""Forward-kinematics tolerance of the estimate [m]."""
+FK_MAX_ITERATIONS = 20
+"""Newton iterations the estimate may take."""
 
 
-def _layout(fields: tuple[tuple[str, tuple[int, ...]], ...]) -> tuple[dict[str, int], int]:
-    offsets: dict[str, int] = {}
-    n = 0
-    for name, shape in fields:
-        offsets[name] = n
-        n += int(np.prod(shape))
-    return offsets, n
+class Cycle:
+    """The stages of the control cycle on one state (see the module docstring).
+
+    Args:
+        crane: the validated model (with limits, winches and encoders).
+        settings: validated controller settings.
+        solver: the persistent QP solver.
+        payload_mass, payload_com: the payload the controller checks tensions with.
+        payload_half: half sizes of the payload's box for the clearance (None: none).
+        force_channel: the force sensor's A/D channel (None: none).
+        load_cells: the load cells' A/D channels (six, or none), offset [V] and
+            scale [V/N].
+        has_analog: an A/D is read.
+
+    Raises:
+        RobocraneError: a payload box that is not three positive sizes.
+    """
+
+    def __init__(self, crane: Crane, settings: ControllerSettings, solver: QPSolver,
+                 payload_mass: float, payload_com: FloatArray, payload_half: FloatArray | None,
+                 *, force_channel: int | None, load_cells: tuple[tuple[int, ...], float, float],
+                 has_analog: bool) -> None:
+        assert crane.limits is not None and crane.encoders is not None
+        s = settings
+        lim = crane.limits
+        self.crane = crane
+        self.dt = s.period_s
+        self.pack = pk = StatePack()
+        v = pk.view
+        # -- the model's and the settings' records (constant) ---------------------------
+        v("model.base_points", crane.base_points)
+        v("model.platform_points", crane.platform_points)
+        v("model.gravity", crane.gravity)
+        self.masses = v("model.masses", [crane.platform.mass_kg, float(payload_mass)])
+        self.coms = v("model.coms", np.vstack([crane.platform.com_m, payload_com]))
+        self.extra = v("model.extra")
+        plane_n, plane_d = crane.upper_plane()
+        self.plane_n = v("model.plane_n", plane_n)
+        self.plane_d = plane_d
+        v("model.plane_d", plane_d)
+        self.home_lengths = v("model.home_lengths", crane.cable_lengths(crane.home))
+        self.cpm = v("model.counts_per_m", crane.encoders.counts_per_m)
+        self.bits = crane.encoders.counter_bits
+        v("model.counter_bits", self.bits)
+        v("model.t_min_n", crane.cables.t_min_n)
+        v("model.t_max_n", crane.cables.t_max_n)
+        v("model.min_plane_distance_m", crane.safety.min_plane_distance_m)
+        v("model.platform_speed_m_s", lim.platform_speed_m_s)
+        v("model.platform_angular_speed_rad_s", lim.platform_angular_speed_rad_s)
+        params = pk.record("settings")["qp"]
+        for prm in qp.PARAMS:
+            params[prm.name] = prm.value(crane, s)
+        self.qp_params = params
+        self.weights = v("settings.weights", s.qp.tracking)
+        fs = crane.force_sensor
+        cells, cell_offset_v, cell_scale = load_cells
+        sense_settings = pk.record("settings")["sense"]
+        for name, value in (
+                ("dt_s", self.dt), ("encoder_jump_m", s.encoder_jump_m),
+                ("force_range_n", s.force_range_n),
+                ("force_channel", -1 if force_channel is None or fs is None else force_channel),
+                ("force_offset_v", fs.offset_v if fs else 0.0),
+                ("force_scale_v_per_m", fs.scale_v_per_m if fs else 1.0),
+                ("force_stiffness_n_m", fs.stiffness_n_m if fs else 0.0),
+                ("cell_offset_v", cell_offset_v), ("cell_scale_v_per_n", cell_scale),
+                ("n_cells", len(cells)), ("has_analog", int(has_analog)),
+                ("stopping_fault_mask", int(STOPPING_FAULTS))):
+            sense_settings[name] = value
+        v("settings.fk_tol_m", FK_TOL_M)
+        v("settings.fk_max_residual_m", s.fk_max_residual_m)
+        v("settings.fk_max_iterations", FK_MAX_ITERATIONS)
+        v("settings.max_halvings", s.max_halvings)
+        # -- the stages' data (named views) ----------------------------------------------
+        home = crane.home
+        self.raw_counts = v("meas.raw_counts")
+        self.last_raw = v("meas.last_raw")
+        self.counts = v("meas.counts")
+        self.cells = v("meas.cells")[: len(cells)]
+        self.cells[:] = cells
+        self.use_cells = bool(len(cells))
+        self.lengths_meas = v("meas.lengths")
+        self.lengths_prev = v("meas.lengths_prev")
+        self.lspeed_meas = v("meas.lspeed")
+        self.analog_buf = v("meas.analog")
+        self.t_meas = v("meas.t_meas", np.nan)
+        self.axes = v("meas.axes")
+        self._max_change = v("meas.max_change")
+        self._force_z = v("meas.force_z")
+        self._drive_fault = v("meas.drive_fault")
+        self.pose_est = v("est.pose", home)
+        self.pose_guess = v("est.guess", home)
+        self.fk_info = v("est.fk_info")
+        self.pose_cmd = v("cmd.pose", home)
+        self.tool_pose = v("cmd.tool", np.eye(4))
+        self.xi_des = v("cmd.xi_des")
+        self.xi = v("cmd.xi")
+        self.xi_prev = v("cmd.xi_prev")
+        self.lspeed_cmd = v("cmd.lspeed")
+        self.lspeed_prev = v("cmd.lspeed_prev")
+        self.lengths_next = v("cmd.lengths")
+        self.w_mat = v("qp.w_mat")
+        self.lengths_cmd = v("qp.lengths")
+        self.tensions_cmd = v("qp.tensions")
+        self.j_t = v("qp.j_t")
+        self.clear_grad = v("qp.clear_grad")
+        self.clear_d = v("qp.clear_d")
+        self._n_clear = v("qp.n_clear")
+        v("qp.use_cells", int(self.use_cells))
+        self._qp_active = v("qp.active")
+        self._d_safe = v("settings.qp.clearance_m")
+        self.pose_next = v("check.pose", home)
+        self.tensions_next = v("check.tensions")
+        self._fraction = v("check.fraction")
+        self._margin = v("check.min_margin_n")
+        self._limiting = v("check.limiting_cable")
+        self._active = v("check.active")
+        self.setpoint_counts = v("out.counts")
+        self.ws_statics = v("ws.statics")
+        self.ws_check = v("ws.check")
+        # -- the persistent parts -------------------------------------------------------
+        self.qp = qp.TwistQP(solver, pk.record("qp"))
+        self.qp_log: list[tuple[FloatArray, ...]] | None = None
+        # the compiled in-house solver runs inside the compiled QP stage: its settings
+        # and workspaces are the state's
+        self._gi = solver if isinstance(solver, GoldfarbIdnaniSolver) else None
+        if self._gi is not None:
+            v("settings.gi", self._gi.settings)
+        self.profiles = WinchProfiles(
+            crane, self.dt, setpoints=(v("shape.position"), v("shape.velocity"),
+                                       v("shape.acceleration")),
+            targets=(self.lengths_next, v("cmd.lspeed_target")))
+        self.clearance = ClearanceModel(crane, payload_half, self.coms[1],
+                                        every=s.clearance_every, period_s=self.dt)
+        self.damper_gain = s.qp.damper_gain
+        self.n_clear = 0
+        arr = pk.array
+        self._estimate_stage = entry_point(estimate.estimate_stage, arr)
+        self._twist_stage = entry_point(decide.twist_stage, arr, 0.0, 0)
+        self._qp_stage = entry_point(qp.qp_stage, arr)
+        self._prepare_stage = entry_point(qp.prepare_stage, arr)
+        self._check_stage = entry_point(check.check_stage, arr, False)
+        self._output_stage = entry_point(output.output_stage, arr)
+        self._sense_stage = sense.sense_stage  # (takes the devices' arrays: dispatched)
+
+    # -- the stages, in order ------------------------------------------------------------
+    def sense(self, fault_flags: Any, axes: Any) -> int:
+        """Sense on ``raw_counts`` and ``analog_buf`` (already read from the devices), the
+        drives' fault bits and the operator's axes; returns the ``SENSE_*`` code."""
+        return int(self._sense_stage(self.pack.array, fault_flags, axes))
+
+    @property
+    def max_change_m(self) -> float:
+        """The largest cable-length change of the last sense [m]."""
+        return float(self._max_change[0])
+
+    @property
+    def force_z_n(self) -> float:
+        """The contact force of the last sense [N]."""
+        return float(self._force_z[0])
+
+    @property
+    def drive_fault(self) -> bool:
+        """The last sense saw a stopping drive fault."""
+        return bool(self._drive_fault[0])
+
+    def estimate(self) -> bool:
+        """Forward kinematics of the measured lengths; whether the estimate was accepted."""
+        return bool(self._estimate_stage(self.pack.array))
+
+    def operator_twist(self, rate: float, frame: int) -> None:
+        """The operator's axes in the command frame at the commanded pose → ``xi_des``."""
+        self._twist_stage(self.pack.array, rate, frame)
+
+    def solve_qp(self, d_safe: float, cycle_number: int) -> bool:
+        """The clearance rows (``d_safe``: the clearance this cycle [m]), then the QP at
+        the commanded pose; whether it was solved (else the twist is zero)."""
+        self._d_safe[0] = d_safe
+        self.n_clear = n = self.clearance.track(self.pose_cmd, self.xi, cycle_number,
+                                                self.clear_grad, self.clear_d, d_safe,
+                                                self.damper_gain)
+        self._n_clear[0] = n
+        if self._gi is not None:
+            ok = self._qp_stage(self.pack.array) == qp.QP_OK
+        else:
+            ok = self._solve_generic()
+        if self.qp_log is not None:  # recording for the solver comparison (off by default)
+            q = self.qp
+            self.qp_log.append((q.h.copy(), q.g.copy(), q.c.copy(), q.lower.copy(),
+                                q.upper.copy()))
+        return ok
+
+    def _solve_generic(self) -> bool:
+        """The QP stage with a solver other than the compiled ``gi``: the compiled
+        preparation, then the solver's own call."""
+        q = self.qp
+        ok = (self._prepare_stage(self.pack.array) == 0 and q.solve() == STATUS_OK)
+        if ok:
+            self.xi[:] = q.x[:6]
+            self._qp_active[0] = q.active_bits()
+        else:
+            self.xi[:] = 0.0
+            self._qp_active[0] = 0
+        return ok
+
+    def check(self, qp_ok: bool) -> None:
+        """The exact check of the next commanded pose; it becomes the commanded pose."""
+        self._check_stage(self.pack.array, qp_ok)
+
+    @property
+    def step_fraction(self) -> float:
+        """The share of the QP's step the exact check allowed."""
+        return float(self._fraction[0])
+
+    @property
+    def min_margin_n(self) -> float:
+        """The smallest tension margin at the checked pose [N]."""
+        return float(self._margin[0])
+
+    @property
+    def limiting_cable(self) -> int:
+        """Its cable (0-based)."""
+        return int(self._limiting[0])
+
+    @property
+    def active_bits(self) -> int:
+        """The cycle's status bits (:data:`~robocrane.control.core.qp.STATUS_NAMES`)."""
+        return int(self._active[0])
+
+    def shape(self) -> int:
+        """One cycle of the profiles towards the checked pose's cable lengths; returns
+        the generator's ``PROFILE_*`` code."""
+        return self.profiles.advance()
+
+    def output_counts(self) -> None:
+        """The profiles' position set-points → ``setpoint_counts``."""
+        self._output_stage(self.pack.array)
+
+    # -- helpers of the controller ---------------------------------------------------------
+    def hold_here(self) -> None:
+        """Start the commanded motion afresh from the estimate (servo on, idle): the
+        commanded pose and the stiffness reference at the estimate, the profiles at rest
+        at the measured lengths, no previous twist."""
+        self.pose_cmd[:] = self.pose_est
+        self.profiles.reset(self.lengths_meas)
+        self.xi_prev[:] = 0.0
+        self.lspeed_prev[:] = 0.0
+
+    def load_kernels(self, calls: tuple[tuple[Any, tuple[Any, ...]], ...]) -> None:
+        """Load (or compile) the given kernels for the given arguments now: numba loads
+        each on its first call otherwise, milliseconds inside the cycle that first needs
+        it."""
+        for fn, args in calls:
+            entry_point(fn, *args)
 
 
-F_OFFSETS, F_SIZE = _layout(F_FIELDS)
-I_OFFSETS, I_SIZE = _layout(I_FIELDS)
-_F_SHAPES = dict(F_FIELDS)
-_I_SHAPES = dict(I_FIELDS)
+def payload_half_extents(payload_size: Any) -> FloatArray | None:
+    """Half sizes of a payload box given by its full sizes (None: no payload geometry).
 
-# compile-time offsets for the stage calls
-_A = F_OFFSETS["base_points"]
-_B = F_OFFSETS["platform_points"]
-_GRAV = F_OFFSETS["gravity"]
-_MASSES = F_OFFSETS["masses"]
-_COMS = F_OFFSETS["coms"]
-_EXTRA = F_OFFSETS["extra"]
-_PLANE_N = F_OFFSETS["plane_n"]
-_HOME = F_OFFSETS["home_lengths"]
-_CPM = F_OFFSETS["cpm"]
-_WEIGHTS = F_OFFSETS["weights"]
-_QP_PARAMS = F_OFFSETS["qp_params"]
-_N_QP_PARAMS = len(PARAMS)
-_SENSE_PARAMS = F_OFFSETS["sense_params"]
-_N_SENSE_PARAMS = len(SENSE_PARAMS)
-_SC = F_OFFSETS["scalars"]
-_GI_SETTINGS = F_OFFSETS["gi_settings"]
-_L_MEAS = F_OFFSETS["lengths_meas"]
-_L_PREV = F_OFFSETS["lengths_prev"]
-_LS_MEAS = F_OFFSETS["lspeed_meas"]
-_ANALOG = F_OFFSETS["analog_buf"]
-_T_MEAS = F_OFFSETS["t_meas"]
-_AXES = F_OFFSETS["axes"]
-_SENSE_OUT = F_OFFSETS["sense_out"]
-_POSE_EST = F_OFFSETS["pose_est"]
-_POSE_GUESS = F_OFFSETS["pose_guess"]
-_FK_INFO = F_OFFSETS["fk_info"]
-_FK_WS = F_OFFSETS["fk_ws"]
-_POSE_CMD = F_OFFSETS["pose_cmd"]
-_TOOL_POSE = F_OFFSETS["tool_pose"]
-_W_MAT = F_OFFSETS["w_mat"]
-_L_CMD = F_OFFSETS["lengths_cmd"]
-_T_CMD = F_OFFSETS["tensions_cmd"]
-_J_T = F_OFFSETS["j_t"]
-_WS_STATE = F_OFFSETS["ws_state"]
-_ATTACH_R = F_OFFSETS["attach_r"]
-_PLANE_DIST = F_OFFSETS["plane_dist"]
-_T_LO = F_OFFSETS["t_lo_est"]
-_T_HI = F_OFFSETS["t_hi_est"]
-_H = F_OFFSETS["h"]
-_G = F_OFFSETS["g"]
-_C = F_OFFSETS["c"]
-_LOWER = F_OFFSETS["lower"]
-_UPPER = F_OFFSETS["upper"]
-_XI_DES = F_OFFSETS["xi_des"]
-_XI_PREV = F_OFFSETS["xi_prev"]
-_LS_PREV = F_OFFSETS["lspeed_prev"]
-_CLEAR_GRAD = F_OFFSETS["clear_grad"]
-_CLEAR_D = F_OFFSETS["clear_d"]
-_X = F_OFFSETS["x"]
-_GI_WS = F_OFFSETS["gi_ws"]
-_GI_SCRATCH = F_OFFSETS["gi_scratch"]
-_XI = F_OFFSETS["xi"]
-_POSE_NEXT = F_OFFSETS["pose_next"]
-_T_NEXT = F_OFFSETS["tensions_next"]
-_WS_CHECK = F_OFFSETS["ws_check"]
-_LS_CMD = F_OFFSETS["lspeed_cmd"]
-_L_NEXT = F_OFFSETS["lengths_next"]
-_STEP_INFO = F_OFFSETS["step_info"]
-_LS_TARGET = F_OFFSETS["lspeed_target"]
-_SP_POS = F_OFFSETS["sp_state"]  # (its first six: the set-point positions)
-_NV = N_VARS
-_NR = N_ROWS
-_NB = N_VARS + N_ROWS
-_NCR = MAX_CLEARANCE_ROWS
-_GIF = GI_FLOATS
-_GII = GI_INTS
-_FKW = FK_WORKSPACE
-_NCH = N_CHANNELS
-
-_ISC = I_OFFSETS["iscalars"]
-_RAW = I_OFFSETS["raw_counts"]
-_LAST_RAW = I_OFFSETS["last_raw"]
-_COUNTS = I_OFFSETS["counts"]
-_CELLS = I_OFFSETS["cells"]
-_GI_IWS = I_OFFSETS["gi_iws"]
-_SP_COUNTS = I_OFFSETS["setpoint_counts"]
-
-(SC_T_MIN, SC_T_MAX, SC_D_MIN, SC_PLANE_D, SC_FK_TOL, SC_FK_MAX_RES, SC_V_PLAT,
- SC_W_PLAT) = range(len(SCALARS))
-(IS_BITS, IS_N_CELLS, IS_MAX_HALVINGS, IS_FK_MAX_IT) = range(len(ISCALARS))
+    Raises:
+        RobocraneError: not three positive sizes.
+    """
+    if payload_size is None:
+        return None
+    half = np.asarray(payload_size, float) / 2.0
+    if half.shape != (3,) or not np.all(half > 0):
+        raise RobocraneError(f"payload_size must be 3 positive sizes, got {payload_size}")
+    return half
 
 
-class StatePack:
-    """The two buffers; :meth:`f` and :meth:`i` hand out named views (optionally filled)."""
-
-    def __init__(self) -> None:
-        self.fbuf = np.zeros(F_SIZE)
-        self.ibuf = np.zeros(I_SIZE, dtype=np.int64)
-
-    def f(self, name: str, value: ArrayLike | None = None) -> NDArray[np.float64]:
-        """The float view ``name`` (its declared shape), set to ``value`` when given."""
-        off = F_OFFSETS[name]
-        shape = _F_SHAPES[name]
-        v = self.fbuf[off:off + int(np.prod(shape))].reshape(shape)
-        if value is not None:
-            v[...] = value
-        return v
-
-    def i(self, name: str, value: ArrayLike | None = None) -> NDArray[np.int64]:
-        """The int view ``name`` (its declared shape), set to ``value`` when given."""
-        off = I_OFFSETS[name]
-        shape = _I_SHAPES[name]
-        v = self.ibuf[off:off + int(np.prod(shape))].reshape(shape)
-        if value is not None:
-            v[...] = value
-        return v
-
-
-@kernel(error_model="python", inline="always")
-def _m(buf, off, rows, cols):  # pragma: no cover - compiled
-    return view2d(buf, off, rows, cols)
-
-
-@kernel(error_model="python")
-def sense_stage(fb, ib, fault_flags, axes_in):  # pragma: no cover - compiled
-    """:func:`~robocrane.control.kernels.sense` on the packed state."""
-    nc = ib[_ISC + IS_N_CELLS]
-    return sense(ib[_RAW:_RAW + 6], ib[_LAST_RAW:_LAST_RAW + 6], ib[_COUNTS:_COUNTS + 6],
-                 ib[_ISC + IS_BITS], fb[_CPM:_CPM + 6], fb[_HOME:_HOME + 6],
-                 fb[_L_MEAS:_L_MEAS + 6], fb[_L_PREV:_L_PREV + 6], fb[_LS_MEAS:_LS_MEAS + 6],
-                 fb[_ANALOG:_ANALOG + _NCH], ib[_CELLS:_CELLS + nc], fb[_T_MEAS:_T_MEAS + 6],
-                 fault_flags, axes_in, fb[_AXES:_AXES + 6],
-                 fb[_SENSE_PARAMS:_SENSE_PARAMS + _N_SENSE_PARAMS],
-                 fb[_SENSE_OUT:_SENSE_OUT + 3])
-
-
-@kernel(error_model="python")
-def estimate_stage(fb, ib):  # pragma: no cover - compiled
-    """Forward kinematics from the measured lengths, warm-started from ``pose_guess``,
-    into ``pose_est`` (``fk_info``: status, iterations, residual). When it converged
-    or its residual is acceptable the guess moves to the estimate; returns whether."""
-    pose_est = _m(fb, _POSE_EST, 4, 4)
-    guess = _m(fb, _POSE_GUESS, 4, 4)
-    info = fb[_FK_INFO:_FK_INFO + 3]
-    fk_newton(_m(fb, _A, 6, 3), _m(fb, _B, 6, 3), fb[_L_MEAS:_L_MEAS + 6], guess,
-              fb[_SC + SC_FK_TOL], ib[_ISC + IS_FK_MAX_IT], pose_est, info,
-              fb[_FK_WS:_FK_WS + _FKW])
-    if int(info[0]) == 0 or float(info[2]) <= fb[_SC + SC_FK_MAX_RES]:
-        for i in range(4):
-            for j in range(4):
-                guess[i, j] = pose_est[i, j]
-        return True
-    return False
-
-
-@kernel(error_model="python")
-def twist_stage(fb, rate, frame):  # pragma: no cover - compiled
-    """:func:`~robocrane.control.commands.operator_twist` of the packed axes at the
-    commanded pose into ``xi_des``."""
-    operator_twist(fb[_AXES:_AXES + 6], rate, fb[_SC + SC_V_PLAT], fb[_SC + SC_W_PLAT], frame,
-                   _m(fb, _POSE_CMD, 4, 4), _m(fb, _TOOL_POSE, 4, 4), fb[_XI_DES:_XI_DES + 6])
-
-
-@kernel(error_model="python")
-def qp_stage(fb, ib, n_clear, use_cells):  # pragma: no cover - compiled
-    """:func:`~robocrane.control.qp.prepare_solve_qp` (with the ``gi`` solver's
-    workspaces) on the packed state."""
-    return prepare_solve_qp(
-        _m(fb, _POSE_CMD, 4, 4), _m(fb, _A, 6, 3), _m(fb, _B, 6, 3), fb[_GRAV:_GRAV + 3],
-        fb[_MASSES:_MASSES + 2], _m(fb, _COMS, 2, 3), fb[_EXTRA:_EXTRA + 6], _m(fb, _W_MAT, 6, 6),
-        fb[_L_CMD:_L_CMD + 6], fb[_T_CMD:_T_CMD + 6], _m(fb, _J_T, 6, 6),
-        fb[_WS_STATE:_WS_STATE + 150], fb[_PLANE_N:_PLANE_N + 3], fb[_SC + SC_PLANE_D],
-        _m(fb, _ATTACH_R, 6, 3), fb[_PLANE_DIST:_PLANE_DIST + 6], fb[_T_MEAS:_T_MEAS + 6],
-        use_cells, fb[_T_LO:_T_LO + 6], fb[_T_HI:_T_HI + 6], _m(fb, _H, _NV, _NV),
-        fb[_G:_G + _NV], _m(fb, _C, _NR, _NV), fb[_LOWER:_LOWER + _NB], fb[_UPPER:_UPPER + _NB],
-        fb[_XI_DES:_XI_DES + 6], fb[_XI_PREV:_XI_PREV + 6], fb[_LS_PREV:_LS_PREV + 6],
-        _m(fb, _CLEAR_GRAD, _NCR, 6), fb[_CLEAR_D:_CLEAR_D + _NCR], n_clear,
-        fb[_WEIGHTS:_WEIGHTS + 6], fb[_QP_PARAMS:_QP_PARAMS + _N_QP_PARAMS], fb[_X:_X + _NV],
-        fb[_GI_WS:_GI_WS + _GIF], ib[_GI_IWS:_GI_IWS + _GII], fb[_GI_SETTINGS:_GI_SETTINGS + 3],
-        fb[_GI_SCRATCH:_GI_SCRATCH + _NV], fb[_XI:_XI + 6])
-
-
-@kernel(error_model="python", inline="always")
-def _check(fb, ib, qp_ok):  # pragma: no cover - compiled
-    finish_qp_step(
-        _m(fb, _POSE_CMD, 4, 4), fb[_XI:_XI + 6], fb[_QP_PARAMS + 4], _m(fb, _A, 6, 3),
-        _m(fb, _B, 6, 3), fb[_GRAV:_GRAV + 3], fb[_MASSES:_MASSES + 2], _m(fb, _COMS, 2, 3),
-        fb[_EXTRA:_EXTRA + 6], fb[_SC + SC_T_MIN], fb[_SC + SC_T_MAX], fb[_PLANE_N:_PLANE_N + 3],
-        fb[_SC + SC_PLANE_D], fb[_SC + SC_D_MIN], ib[_ISC + IS_MAX_HALVINGS],
-        _m(fb, _POSE_NEXT, 4, 4), fb[_T_NEXT:_T_NEXT + 6], fb[_WS_CHECK:_WS_CHECK + 120],
-        _m(fb, _W_MAT, 6, 6), fb[_LS_CMD:_LS_CMD + 6], fb[_LS_PREV:_LS_PREV + 6],
-        fb[_XI_PREV:_XI_PREV + 6], fb[_L_NEXT:_L_NEXT + 6], fb[_STEP_INFO:_STEP_INFO + 4],
-        _m(fb, _C, _NR, _NV), fb[_LOWER:_LOWER + _NB], fb[_UPPER:_UPPER + _NB], fb[_X:_X + _NV],
-        qp_ok)
-    # the profile generator's target speeds: tiny ones snapped to zero
-    for i in range(6):
-        v = fb[_LS_CMD + i]
-        fb[_LS_TARGET + i] = 0.0 if abs(v) < SNAP_M_S else v
-
-
-@kernel(error_model="python")
-def check_stage(fb, ib, qp_ok):  # pragma: no cover - compiled
-    """:func:`~robocrane.control.qp.finish_qp_step` on the packed state, then the
-    commanded cable speeds snapped as :meth:`WinchProfiles.update` does, into
-    ``lspeed_target``."""
-    _check(fb, ib, qp_ok)
-
-
-@kernel(error_model="python", inline="always")
-def _output_counts(fb, ib):  # pragma: no cover - compiled
-    setpoint_counts(fb[_SP_POS:_SP_POS + 6], fb[_HOME:_HOME + 6], fb[_CPM:_CPM + 6],
-                    ib[_ISC + IS_BITS], ib[_SP_COUNTS:_SP_COUNTS + 6])
-
-
-@kernel(error_model="python")
-def output_stage(fb, ib):  # pragma: no cover - compiled
-    """The profile's position set-points → raw counter values (``setpoint_counts``)."""
-    _output_counts(fb, ib)
+__all__ = ["FK_MAX_ITERATIONS", "FK_TOL_M", "Cycle", "payload_half_extents"]

@@ -1,8 +1,7 @@
-"""Control modes and parameters: the seed's cm and cp, buttons and front-panel commands.
+"""Control modes and parameters: the seed's cm and cp, and the one list of commands that
+joystick buttons, the front panel, hardware profiles and scripts all use.
 
-The operator selects what the controller does with named *commands*, sent by
-joystick buttons (through the hardware profile's button map; the seed's map by
-default), by the front panel, or by a script:
+The operator selects what the controller does with named *commands* (:data:`COMMANDS`):
 
 ======================  =====================================================
 command                 effect
@@ -11,48 +10,195 @@ command                 effect
 ``servo-off``           drives disabled, brakes on
 ``rate-zero``           cp := 0 (seed button 1)
 ``rate-down``/``-up``   cp −= / += step, bounded to [0, 1] (seed buttons 2, 3)
-``translate-one-axis`` toggle translation only along one direction (button 5):
+``translate-one-axis``  toggle translation only along one direction (button 5):
                         the direction is the dominant translation axis of the
                         first input after selecting it; rotations are ignored
 ``force``               toggle force control along platform Z (button 6)
 ``tool-frame``          toggle motion about the tool frame (button 7)
-``frame:NAME``          command frame base | platform | tool | base-aligned
+``frame:NAME``          command frame base | platform | tool[:TOOL] |
+                        base-aligned[:TOOL]
 ``stiffness``           toggle the Cartesian stiffness mode (torque control)
 ``home``                move to the home pose, then back to rate control
 ``stop``                zero commands, drives disabled, terminated (seed's stop)
 ``reset``               clear a latched fault or a stop (drives stay off until
                         ``servo``)
 ======================  =====================================================
+
+What each mode does is a row of :class:`Mode` (its path through the cycle, where its
+twist comes from, whether only ``reset`` leaves it, whether it regulates the contact
+force, whether entering it disables the drives): adding a mode is one member there
+plus the commands that lead to it in :data:`COMMANDS`.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import IntEnum
+from typing import Literal
 
-from robocrane.control.commands import (
-    FRAME_BASE,
-    FRAME_BASE_ALIGNED,
-    FRAME_NAMES,
-    FRAME_PLATFORM,
-    FRAME_TOOL,
-)
 from robocrane.errors import RobocraneError
+
+FRAME_BASE = 0
+FRAME_PLATFORM = 1
+FRAME_TOOL = 2
+FRAME_BASE_ALIGNED = 3
+FRAME_NAMES = ("base", "platform", "tool", "base-aligned")
+"""Command frames by code (DESIGN §3, "Command frames")."""
+
+Path = Literal["idle", "setpoint", "torque"]
+
+
+Twist = Literal["none", "operator", "home"]
 
 
 class Mode(IntEnum):
-    """What the controller is doing (the seed's control mode cm)."""
+    """What the controller is doing (the seed's control mode cm), with what that means.
 
-    OFF = 0
-    RATE = 1
-    FORCE = 2
-    STIFFNESS = 3
-    HOME = 4
-    STOPPED = 5
-    FAULT = 6
+    Each member carries:
+
+    * ``path`` — ``idle`` (no motion: the drives hold or are off), ``setpoint`` (the QP,
+      the exact check, the profiles and the set-point output) or ``torque`` (the
+      stiffness law through a tension QP to the D/A path);
+    * ``twist`` — where the desired twist comes from: ``operator`` (the operator's axes
+      in the command frame), ``home`` (the move to the home pose) or ``none``;
+    * ``latched`` — only ``reset`` leaves it;
+    * ``force_control`` — it regulates the contact force along platform Z;
+    * ``disables_drives`` — entering it brings the six drives to rest together, then
+      disables them (a fault halts them and keeps them holding until ``reset``).
+    """
+
+    _path: Path
+    _twist: Twist
+    _latched: bool
+    _force_control: bool
+    _disables_drives: bool
+
+    def __new__(cls, value: int, path: Path, twist: Twist, latched: bool, force_control: bool,
+                disables_drives: bool) -> Mode:
+        obj = int.__new__(cls, value)
+        obj._value_ = value
+        obj._path = path
+        obj._twist = twist
+        obj._latched = latched
+        obj._force_control = force_control
+        obj._disables_drives = disables_drives
+        return obj
+
+    #           path        twist       latched force  disables
+    OFF = (0, "idle", "none", False, False, True)
+    RATE = (1, "setpoint", "operator", False, False, False)
+    FORCE = (2, "setpoint", "operator", False, True, False)
+    STIFFNESS = (3, "torque", "operator", False, False, False)
+    HOME = (4, "setpoint", "home", False, False, False)
+    STOPPED = (5, "idle", "none", True, False, True)
+    FAULT = (6, "idle", "none", True, False, False)
+
+    @property
+    def path(self) -> Path:
+        """Its path through the cycle (see the class docstring)."""
+        return self._path
+
+    @property
+    def moves(self) -> bool:
+        """The platform is under control (the drives are enabled)."""
+        return self._path != "idle"
+
+    @property
+    def twist(self) -> Twist:
+        """Where its desired twist comes from."""
+        return self._twist
+
+    @property
+    def accepts_input(self) -> bool:
+        """The operator's axes move the platform."""
+        return self._twist == "operator"
+
+    @property
+    def latched(self) -> bool:
+        """Only ``reset`` leaves this mode."""
+        return self._latched
+
+    @property
+    def force_control(self) -> bool:
+        """The contact force along platform Z is regulated (admittance)."""
+        return self._force_control
+
+    @property
+    def disables_drives(self) -> bool:
+        """Entering it halts the six drives together, then disables them."""
+        return self._disables_drives
+
+    @property
+    def label(self) -> str:
+        """Its name in status and logs (``rate``, ``force``, …)."""
+        return self.name.lower()
 
 
-MODE_NAMES = {m: m.name.lower() for m in Mode}
+MODE_NAMES = {m: m.label for m in Mode}
+
+
+def _servo(m: Mode) -> Mode | None:
+    return Mode.RATE if m in (Mode.OFF, Mode.HOME) else m
+
+
+def _toggle(target: Mode) -> Callable[[Mode], Mode | None]:
+    def nxt(m: Mode) -> Mode | None:
+        if not m.moves:
+            return None
+        return Mode.RATE if m == target else target
+    return nxt
+
+
+def _enter_moving(target: Mode) -> Callable[[Mode], Mode | None]:
+    return lambda m: target if m.moves else None
+
+
+@dataclass(frozen=True)
+class Command:
+    """One operator command.
+
+    Attributes:
+        name: what buttons, profiles, the panel and scripts call it.
+        doc: what it does (one line).
+        kind: ``mode`` (changes the mode: ``next_mode``), ``rate`` (the throttle cp) or
+            ``frame`` (the command frame and its options).
+        next_mode: for ``mode`` commands, the mode it leads to from a given one (None:
+            refused there). Latched modes refuse every command but ``reset``.
+        takes_argument: written ``name:ARG`` (``frame:platform``).
+    """
+
+    name: str
+    doc: str
+    kind: Literal["mode", "rate", "frame"]
+    next_mode: Callable[[Mode], Mode | None] | None = None
+    takes_argument: bool = False
+
+
+COMMANDS: tuple[Command, ...] = (
+    Command("servo", "servo on: rate-position control from the current pose", "mode", _servo),
+    Command("servo-off", "drives disabled, brakes on", "mode", lambda m: Mode.OFF),
+    Command("rate-zero", "the rate (throttle) to 0", "rate"),
+    Command("rate-down", "the rate down by one step", "rate"),
+    Command("rate-up", "the rate up by one step", "rate"),
+    Command("translate-one-axis", "toggle translation along one direction only", "frame"),
+    Command("force", "toggle force control along platform Z", "mode", _toggle(Mode.FORCE)),
+    Command("tool-frame", "toggle motion about the tool frame", "frame"),
+    Command("frame", "the command frame: base, platform, tool[:TOOL], base-aligned[:TOOL]",
+            "frame", takes_argument=True),
+    Command("stiffness", "toggle the Cartesian stiffness mode (torque control)", "mode",
+            _toggle(Mode.STIFFNESS)),
+    Command("home", "move to the home pose, then rate control", "mode",
+            _enter_moving(Mode.HOME)),
+    Command("stop", "zero commands, drives disabled, terminated", "mode",
+            lambda m: Mode.STOPPED),
+    Command("reset", "clear a latched fault or a stop (drives stay off)", "mode",
+            lambda m: Mode.OFF if m.latched else None),
+)
+"""Every command the controller knows (the module docstring's table)."""
+
+COMMAND_BY_NAME = {c.name: c for c in COMMANDS}
+COMMAND_NAMES = tuple(c.name if not c.takes_argument else f"{c.name}:NAME" for c in COMMANDS)
 
 DEFAULT_BUTTONS: dict[int, str] = {
     1: "rate-zero",
@@ -62,19 +208,29 @@ DEFAULT_BUTTONS: dict[int, str] = {
     6: "force",
     7: "tool-frame",
 }
-"""The seed's button map (DESIGN §4)."""
+"""The seed's button map (DESIGN §4), used when a hardware profile has no ``[buttons]``."""
 
-COMMANDS = (
-    "servo", "servo-off", "rate-zero", "rate-down", "rate-up", "translate-one-axis", "force",
-    "tool-frame", "stiffness", "home", "stop", "reset",
-)
+
+def parse_command(name: str) -> tuple[Command, str] | None:
+    """``(command, argument)`` for a command name (``frame:platform`` → the ``frame``
+    command and ``platform``), or None when it is not one."""
+    base, _, arg = name.partition(":")
+    cmd = COMMAND_BY_NAME.get(base)
+    if cmd is None or cmd.takes_argument != bool(_):
+        return None
+    if cmd.name == "frame" and arg.split(":", 1)[0] not in FRAME_NAMES:
+        return None
+    return cmd, arg
 
 
 def valid_command(name: str) -> bool:
     """True for a command name this module understands (including ``frame:NAME``)."""
-    if name.startswith("frame:"):
-        return name[6:].split(":", 1)[0] in FRAME_NAMES
-    return name in COMMANDS
+    return isinstance(name, str) and parse_command(name) is not None
+
+
+def describe_commands() -> str:
+    """The command names for error messages."""
+    return ", ".join(COMMAND_NAMES)
 
 
 @dataclass
@@ -112,48 +268,36 @@ class ModeState:
             RobocraneError: unknown command name (a programming or script error,
                 checked before the loop by the callers that take user input).
         """
-        if not valid_command(name):
-            raise RobocraneError(f"unknown command {name!r}; commands: {', '.join(COMMANDS)}, "
-                                 f"frame:{'|'.join(FRAME_NAMES)}")
+        parsed = parse_command(name)
+        if parsed is None:
+            raise RobocraneError(f"unknown command {name!r}; commands: {describe_commands()}")
+        cmd, arg = parsed
         m = self.mode
+        if m.latched and cmd.name != "reset":
+            return False  # only reset leaves a latched fault or a stop
         ok = True
-        if name == "reset":
-            if m in (Mode.FAULT, Mode.STOPPED):
-                self.mode = Mode.OFF
+        if cmd.kind == "mode":
+            assert cmd.next_mode is not None
+            nxt = cmd.next_mode(m)
+            if nxt is None:
+                return False
+            self.mode = nxt
+            if cmd.name == "reset":
                 self.fault_reason = ""
+        elif cmd.kind == "rate":
+            if cmd.name == "rate-zero":
+                self.rate = 0.0
+            elif cmd.name == "rate-down":
+                self.rate = max(0.0, round(self.rate - self.rate_step, 9))
             else:
-                ok = False
-        elif m in (Mode.FAULT, Mode.STOPPED):
-            ok = False  # only reset leaves a latched fault or a stop
-        elif name == "servo":
-            self.mode = Mode.RATE if m in (Mode.OFF, Mode.HOME) else m
-        elif name == "servo-off":
-            self.mode = Mode.OFF
-        elif name == "stop":
-            self.mode = Mode.STOPPED
-        elif name == "rate-zero":
-            self.rate = 0.0
-        elif name == "rate-down":
-            self.rate = max(0.0, round(self.rate - self.rate_step, 9))
-        elif name == "rate-up":
-            self.rate = min(1.0, round(self.rate + self.rate_step, 9))
-        elif m == Mode.OFF:
-            ok = name.startswith("frame:") or name in ("translate-one-axis", "tool-frame")
-            if ok:
-                self._frame_command(name, tools)
-        elif name == "force":
-            self.mode = Mode.RATE if m == Mode.FORCE else Mode.FORCE
-        elif name == "stiffness":
-            self.mode = Mode.RATE if m == Mode.STIFFNESS else Mode.STIFFNESS
-        elif name == "home":
-            self.mode = Mode.HOME
+                self.rate = min(1.0, round(self.rate + self.rate_step, 9))
         else:
-            ok = self._frame_command(name, tools)
+            ok = self._frame_command(cmd.name, arg, tools)
         if ok:
-            self.events.append((t_s, f"{name} -> {MODE_NAMES[self.mode]}"))
+            self.events.append((t_s, f"{name} -> {self.mode.label}"))
         return ok
 
-    def _frame_command(self, name: str, tools: tuple[str, ...]) -> bool:
+    def _frame_command(self, name: str, arg: str, tools: tuple[str, ...]) -> bool:
         if name == "translate-one-axis":
             self.translate_only = not self.translate_only
             self.translate_axis = -1
@@ -169,12 +313,8 @@ class ModeState:
                 self.previous_frame = self.frame
                 self.frame = FRAME_TOOL
             return True
-        frame = name[6:]
-        tool = ""
-        if ":" in frame:
-            frame, tool = frame.split(":", 1)
-        code = {"base": FRAME_BASE, "platform": FRAME_PLATFORM, "tool": FRAME_TOOL,
-                "base-aligned": FRAME_BASE_ALIGNED}[frame]
+        frame, _, tool = arg.partition(":")
+        code = FRAME_NAMES.index(frame)
         if code in (FRAME_TOOL, FRAME_BASE_ALIGNED):
             chosen = tool or self.tool or (tools[0] if tools else "")
             if not chosen or (tools and chosen not in tools):

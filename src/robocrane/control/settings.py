@@ -1,23 +1,44 @@
 """Controller settings: what the hardware profile and the operator may tune.
 
-Built from a hardware profile's ``[control]`` and related sections
-(:func:`robocrane.control.controller.Controller.from_profiles`) or directly;
-validated once in :meth:`ControllerSettings.validate`, before the loop.
+Built from a hardware profile (:func:`settings_from_profile`) or directly; validated
+once in :meth:`ControllerSettings.validate`, before the loop.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
-from robocrane.control.modes import DEFAULT_BUTTONS, valid_command
-from robocrane.control.qp import QPWeights
+from robocrane.control.modes import DEFAULT_BUTTONS, describe_commands, valid_command
 from robocrane.errors import RobocraneError
 
 OutputMode = Literal["position", "velocity", "torque"]
+
+
+@dataclass(frozen=True)
+class QPWeights:
+    """Objective weights and limit gains.
+
+    Attributes:
+        tracking: per-axis weights on ``ξ − ξ_des`` (v in (m/s)⁻², ω in (rad/s)⁻²).
+        smoothness: μ on ``‖ξ − ξ_prev‖²``.
+        slack: ρ on the acceleration slacks.
+        regularisation: ε on ``‖ξ‖²`` (keeps H positive definite when a weight is 0).
+        damper_gain: γ ∈ (0, 1], the fraction of the distance to a limit that one
+            cycle may close.
+        direction_weight: w⊥ / w∥, the cost of leaving the commanded direction
+            relative to slowing down along it.
+    """
+
+    tracking: tuple[float, float, float, float, float, float] = (1.0, 1.0, 1.0, 4.0, 4.0, 4.0)
+    smoothness: float = 0.05
+    slack: float = 1e4
+    regularisation: float = 1e-6
+    damper_gain: float = 0.1
+    direction_weight: float = 100.0
 
 
 @dataclass(frozen=True)
@@ -111,7 +132,8 @@ class ControllerSettings:
             raise bad("period_s", f"{self.period_s} s is too slow for rate control (<= 0.1 s)")
         for k, v in self.buttons.items():
             if not (isinstance(k, int) and 1 <= k <= 32) or not valid_command(v):
-                raise bad("buttons", f"button {k!r} -> {v!r} is not a valid mapping")
+                raise bad("buttons", f"button {k!r} -> {v!r} is not a valid mapping "
+                          f"(buttons 1..32, commands: {describe_commands()})")
         if not 0.0 < self.qp.damper_gain <= 1.0:
             raise bad("qp.damper_gain", f"must be in (0, 1], got {self.qp.damper_gain}")
         if min(self.qp.tracking) < 0 or self.qp.smoothness < 0 or self.qp.slack <= 0:
@@ -122,3 +144,17 @@ class ControllerSettings:
             v = getattr(self, name)
             if v is not None and (len(v) != 6 or not np.all(np.isfinite(v)) or min(v) < 0):
                 raise bad(name, "must be 6 finite, non-negative numbers")
+
+
+def settings_from_profile(profile: Any, crane: Any = None) -> ControllerSettings:
+    """Controller settings from a hardware profile (:class:`~robocrane.hwprofile.
+    HardwareProfile`): the period, the operator timeout, the button map and the
+    friction calibration; the rest at their defaults."""
+    cal = profile.calibration
+    return ControllerSettings(
+        period_s=float(profile.period_s),
+        operator_timeout_s=float(profile.timeouts.operator_timeout_s),
+        buttons={int(k): str(v) for k, v in profile.buttons.items()},
+        friction_coulomb_nm=None if cal is None else tuple(float(x) for x in cal.coulomb_nm),
+        friction_viscous_nm_s=None if cal is None else tuple(float(x) for x in cal.viscous_nm_s),
+    )

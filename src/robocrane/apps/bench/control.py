@@ -25,7 +25,7 @@ import numpy as np
 
 from robocrane.apps.bench import percentile_row
 from robocrane.control.controller import STAGES, Controller
-from robocrane.control.qp import GROUPS
+from robocrane.control.core.qp import STATUS_NAMES
 from robocrane.control.solvers import (
     BACKENDS,
     DEFAULT_SOLVER,
@@ -169,7 +169,8 @@ def run(quick: bool = False, seconds: float | None = None) -> list[dict[str, Any
         rows.append(row)
     near, share = _run_near(seconds)
     t_near = near.status.timings_s[near.t > 0.1]
-    active = float(np.mean((near.status.active[near.t > 0.1] >> GROUPS.index("clearance")) & 1))
+    bit = STATUS_NAMES.index("clearance")
+    active = float(np.mean((near.status.active[near.t > 0.1] >> bit) & 1))
     note = (f"above the work table: {share:.0%} of cycles with clearance rows, the clearance "
             f"constraint active in {active:.0%}")
     rows.append(percentile_row("near obstacles: control cycle total", t_near[:, -1], "us",

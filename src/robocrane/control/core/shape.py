@@ -1,4 +1,4 @@
-"""Jerk-limited, phase-synchronised winch set-points (ruckig).
+"""Shape: jerk-limited, phase-synchronised winch set-points (ruckig) (DESIGN §4, step 6).
 
 Each cycle the controller hands the six target cable lengths of the verified
 commanded pose (and the QP's cable speeds as target velocities); ruckig
@@ -24,22 +24,16 @@ from numpy.typing import NDArray
 from ruckig import InputParameter, OutputParameter, Result, Ruckig, RuckigError, Synchronization
 
 from robocrane._jit import exact_array
+from robocrane.control.core.check import SNAP_M_S
 from robocrane.crane import Crane
 from robocrane.errors import RobocraneError
 
 FloatArray = NDArray[np.float64]
 
-SNAP_M_S = 1e-9
-"""Target speeds below this are treated as zero (ruckig's phase synchronisation
-rejects some motions of ~1e-15 m/s) [m/s]."""
-
 PROFILE_OK = 0
 PROFILE_FINISHED = 1
 PROFILE_ERROR = 2
 
-STATE_SIZE = 19
-"""Set-point state: position [0, 6), velocity [6, 12), acceleration [12, 18) and the
-last calculation's duration [µs] at 18."""
 
 _SIX = struct.Struct("=6d")
 """Six native float64 (the set-point arrays' bytes)."""
@@ -54,8 +48,8 @@ class WinchProfiles:
     Args:
         crane: supplies the cable speed, acceleration and jerk limits.
         dt: control period [s].
-        state: optional C-contiguous float64 ``(STATE_SIZE,)`` storage for the
-            set-points (e.g. a view into the controller's packed state).
+        setpoints: optional C-contiguous float64 ``(6,)`` arrays (position, velocity,
+            acceleration) for the set-points (e.g. views into the controller's state).
         targets: optional C-contiguous float64 ``(6,)`` arrays (target lengths,
             target speeds) that :meth:`advance` reads; by default its own, which
             :meth:`update` fills.
@@ -64,23 +58,26 @@ class WinchProfiles:
         RobocraneError: bad storage.
     """
 
-    def __init__(self, crane: Crane, dt: float, state: FloatArray | None = None,
+    def __init__(self, crane: Crane, dt: float,
+                 setpoints: tuple[FloatArray, FloatArray, FloatArray] | None = None,
                  targets: tuple[FloatArray, FloatArray] | None = None) -> None:
         lim = crane.limits
         assert lim is not None  # validated by the controller's constructor
         self.dt = float(dt)
-        self._state = np.zeros(STATE_SIZE) if state is None else state
+        if setpoints is None:
+            setpoints = (np.zeros(6), np.zeros(6), np.zeros(6))
         if targets is None:
             targets = (np.zeros(6), np.zeros(6))
-        for a, shape in ((self._state, (STATE_SIZE,)), (targets[0], (6,)), (targets[1], (6,))):
-            if not exact_array(a, np.float64, shape):
-                raise RobocraneError(f"profile storage must be writeable C-contiguous float64 "
-                                     f"arrays of shape {shape}")
-        self._state[:] = 0.0
+        for a in (*setpoints, *targets):
+            if not exact_array(a, np.float64, (6,)):
+                raise RobocraneError("profile storage must be writeable C-contiguous float64 "
+                                     "arrays of shape (6,)")
         self.target_position, self.target_velocity = targets
-        self.position = self._state[0:6]
-        self._velocity = self._state[6:12]
-        self._acceleration = self._state[12:18]
+        self.position, self._velocity, self._acceleration = setpoints
+        self.position[:] = 0.0
+        self._velocity[:] = 0.0
+        self._acceleration[:] = 0.0
+        self._calculation_us = 0.0
         limits = (lim.cable_speed_m_s, lim.cable_accel_m_s2, lim.cable_jerk_m_s3)
         # (velocity, acceleration and the duration are copied out of ruckig only when
         # asked for — the position output needs none of them)
@@ -118,13 +115,13 @@ class WinchProfiles:
         """ruckig's own duration of the last calculation [µs]."""
         if self._fresh:
             self._copy_out()
-        return float(self._state[18])
+        return self._calculation_us
 
     def _copy_out(self) -> None:
         out = self._out
         _SIX.pack_into(self._vel_bytes, 0, *out.new_velocity)
         _SIX.pack_into(self._acc_bytes, 0, *out.new_acceleration)
-        self._state[18] = out.calculation_duration
+        self._calculation_us = float(out.calculation_duration)
         self._fresh = False
 
     def reset(self, lengths: FloatArray) -> None:

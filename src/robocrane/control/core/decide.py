@@ -1,4 +1,5 @@
-"""Operator input → the desired platform twist in base coordinates.
+"""Decide: the operator's input in the chosen command frame → the desired platform twist
+(DESIGN §4, step 3), and the modes' own twists (force admittance, the home move).
 
 The operator's normalised 6-vector ``a ∈ [−1, 1]⁶`` (three translations, then
 three rotations, in the selected command frame) is scaled by the rate
@@ -13,17 +14,21 @@ limits, then expressed as the twist ``ξ = (v, ω)`` of the platform origin in
   ``ω = R·R_X·ω_X``, ``v_q = R·R_X·u̇_X`` and ``v = v_q − ω × (R·x)``;
 * ``base-aligned`` (base axes through the tool point): ``ω = ω_B``,
   ``v = u̇_B − ω × (R·x)``.
+
+The readable reference is :func:`robocrane.poses.compose_increment` (the frames'
+composition rules on poses), which the tests hold :func:`operator_twist` against.
 """
 
 from __future__ import annotations
 
-from robocrane._jit import kernel
+import numpy as np
+from numpy.typing import NDArray
 
-FRAME_BASE = 0
-FRAME_PLATFORM = 1
-FRAME_TOOL = 2
-FRAME_BASE_ALIGNED = 3
-FRAME_NAMES = ("base", "platform", "tool", "base-aligned")
+from robocrane._jit import kernel
+from robocrane.control.modes import FRAME_BASE, FRAME_PLATFORM, FRAME_TOOL
+from robocrane.poses import log_so3
+
+FloatArray = NDArray[np.float64]
 
 
 @kernel(error_model="python", inline="always")
@@ -91,3 +96,63 @@ def operator_twist(axes, rate, v_max, w_max, frame, pose, tool, out):  # pragma:
     out[0] = vq0 - (w1 * rx2 - w2 * rx1)
     out[1] = vq1 - (w2 * rx0 - w0 * rx2)
     out[2] = vq2 - (w0 * rx1 - w1 * rx0)
+
+
+@kernel(error_model="python")
+def twist_stage(state, rate, frame):  # pragma: no cover - compiled
+    """:func:`operator_twist` of the measured axes at the commanded pose into
+    ``cmd.xi_des``."""
+    s = state[0]
+    operator_twist(s.meas.axes, rate, s.model.platform_speed_m_s,
+                   s.model.platform_angular_speed_rad_s, frame, s.cmd.pose, s.cmd.tool,
+                   s.cmd.xi_des)
+
+
+def add_admittance(xi_des: FloatArray, rot: FloatArray, force_z_n: float, setpoint_n: float,
+                   gain_m_s_per_n: float, speed_m_s: float) -> None:
+    """Force mode: replace the component of ``xi_des`` along platform Z (``rot[:, 2]``)
+    by the admittance speed ``gain·(setpoint − Fz)``, capped at ``±speed`` (the
+    operator keeps the other five axes)."""
+    z = rot[:, 2]
+    v_adm = gain_m_s_per_n * (setpoint_n - force_z_n)
+    v_adm = max(-speed_m_s, min(speed_m_s, v_adm))
+    along = float(xi_des[:3] @ z)
+    xi_des[:3] += (v_adm - along) * z
+
+
+def home_twist(xi_des: FloatArray, pose: FloatArray, home: FloatArray, rate: float,
+               gain_1_s: float, v_max: float, w_max: float, tol: float = 1e-3) -> bool:
+    """Home mode: a proportional move of ``pose`` to ``home`` capped by the rate-scaled
+    speed limits (the rate at least 0.2), into ``xi_des``; returns True (and zero twist)
+    once within ``tol`` [m, rad]."""
+    err_p = home[:3, 3] - pose[:3, 3]
+    err_r = log_so3(home[:3, :3] @ pose[:3, :3].T)
+    dp = float(np.linalg.norm(err_p))
+    dr = float(np.linalg.norm(err_r))
+    if dp < tol and dr < tol:
+        xi_des[:] = 0.0
+        return True
+    rate = max(rate, 0.2)
+    v = min(gain_1_s * dp, rate * v_max)
+    w = min(gain_1_s * dr, rate * w_max)
+    xi_des[:3] = err_p * (v / dp) if dp > 0 else 0.0
+    xi_des[3:] = err_r * (w / dr) if dr > 0 else 0.0
+    return False
+
+
+def translation_only(axes: FloatArray, axis: int, threshold: float = 0.05) -> int:
+    """Translate-one-axis: zero the rotations and every translation but the locked axis
+    (``axis < 0``: lock the dominant one once it exceeds ``threshold``); returns the
+    locked axis (−1 while none)."""
+    axes[3:] = 0.0
+    if axis < 0:
+        k = int(np.argmax(np.abs(axes[:3])))
+        if abs(axes[k]) > threshold:
+            axis = k
+    for i in range(3):
+        if i != axis:
+            axes[i] = 0.0
+    return axis
+
+
+__all__ = ["add_admittance", "home_twist", "operator_twist", "translation_only", "twist_stage"]

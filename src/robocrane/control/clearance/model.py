@@ -47,7 +47,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from robocrane._jit import entry_point, exact_array
-from robocrane.control.kernels import (
+from robocrane.control.clearance.kernels import (
     PAIR_ACTIVE,
     PAIR_AGE,
     PAIR_CANDIDATE,
@@ -259,7 +259,7 @@ class ClearanceModel:
 
         Only the pairs whose distance could matter this cycle fill rows: one whose
         body cannot come within ``d_safe + reach/γ`` of its obstacle before its next
-        evaluation rests (see :func:`~robocrane.control.kernels.clearance_advance`).
+        evaluation rests (see :func:`~robocrane.control.clearance.kernels.clearance_advance`).
         """
         if not self.obstacles:
             return 0
