@@ -117,7 +117,8 @@ BAD: list[tuple[dict[str, Any], tuple[str, ...], str, str]] = [
     ({"sim.platform_damping": [1.0]}, (), "sim.platform_damping", "two numbers"),
     ({"buttons": {"one": "force"}}, (), "buttons.one", "button numbers"),
     ({"buttons": {"40": "force"}}, (), "buttons.40", "1..32"),
-    ({"buttons": {"1": "fly"}}, (), "buttons.1", "must be one of"),
+    ({"buttons": {"1": "fly"}}, (), "buttons.1", "unknown command 'fly'"),
+    ({"buttons": {"1": "frame:sideways"}}, (), "buttons.1", "unknown command"),
     ({"buttons": {"1": "force", "2": "force"}}, (), "buttons.2", "already on button 1"),
     ({"calibration": {"coulomb_nm": [0.1, 0.2], "viscous_nm_s": 0.0}}, (),
      "calibration.coulomb_nm", "shape 6"),
@@ -164,11 +165,12 @@ def test_minimal_profile_and_button_remap() -> None:
         "torque": {"backend": "sim"},
         "analog": {"backend": "sim"},
         "operator": {"backend": "scripted"},
-        "buttons": {"1": "force", "12": "rate-zero"},
+        "buttons": {"1": "force", "12": "rate-zero", "9": "stop", "8": "frame:platform"},
         "control": {"period_s": 0.002},
     }
     p = load_hw_profile_data(data, "min.toml")
-    assert p.name == "min" and dict(p.buttons) == {1: "force", 12: "rate-zero"}
+    assert p.name == "min" and dict(p.buttons) == {1: "force", 8: "frame:platform", 9: "stop",
+                                                   12: "rate-zero"}
     assert p.physics_steps_per_period() == 2 and p.analog.force_sensor_channel is None
     assert p.sim.board_dt_s == pytest.approx(1 / 3000)
     assert p.timeouts.heartbeat_s == 0.1 and p.drives.following_error_limit_m == 0.02

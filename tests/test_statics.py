@@ -10,7 +10,7 @@ import robocrane
 from robocrane.crane import Crane
 from robocrane.errors import RobocraneError, SingularConfigurationError
 from robocrane.poses import integrate_twist
-from robocrane.statics import external_wrench
+from robocrane.statics import Load, external_wrench
 
 from .conftest import random_poses
 
@@ -25,7 +25,7 @@ def test_tensions_balance_the_wrench(crane: Crane) -> None:
         com = rng.uniform(-0.2, 0.2, 3)
         extra = rng.normal(size=6) * 50
         t = crane.tensions(pose, m, com, extra)
-        w = external_wrench(crane, pose, m, com, extra)
+        w = external_wrench(crane, pose, Load.of(crane, m, com, extra))
         scale = np.abs(w).max()
         np.testing.assert_allclose(crane.structure_matrix(pose) @ t + w, 0, atol=1e-10 * scale)
 
@@ -86,7 +86,7 @@ def test_stiffness_matches_finite_differences(crane: Crane) -> None:
         def net(p: np.ndarray, lam: np.ndarray = lam, m: float = m,
                 com: np.ndarray = com) -> np.ndarray:
             t = ea * (crane.cable_lengths(p) - lam) / lam
-            return crane.structure_matrix(p) @ t + external_wrench(crane, p, m, com)
+            return crane.structure_matrix(p) @ t + external_wrench(crane, p, Load.of(crane, m, com))
 
         np.testing.assert_allclose(net(pose), 0, atol=1e-8 * np.abs(t0).max())
         k_fd = np.empty((6, 6))
@@ -145,13 +145,13 @@ def test_tension_jacobian_matches_finite_differences(crane: Crane) -> None:
 
     ε = 1e-6 m/rad on tensions of ~1e3 N: rounding ~1e-16·1e3/1e-6 ≈ 1e-7 N per unit;
     compare to 1e-6 of the largest entry."""
-    from robocrane.statics import tension_jacobian
+    from robocrane.statics import Load, tension_jacobian
 
     rng = np.random.default_rng(23)
     eps = 1e-6
     for pose in random_poses(crane, rng, 10):
         m, com = 0.4 * crane.payload.max_mass_kg, rng.uniform(-0.1, 0.1, 3)
-        t, jac = tension_jacobian(crane, pose, m, com)
+        t, jac = tension_jacobian(crane, pose, Load.of(crane, m, com))
         np.testing.assert_allclose(t, crane.tensions(pose, m, com), rtol=1e-12)
         fd = np.empty((6, 6))
         for j in range(6):

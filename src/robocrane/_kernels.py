@@ -365,3 +365,24 @@ def geometric_stiffness_into(pose, a, b, t, out):  # pragma: no cover - compiled
                 out[3 + i, 3 + j] -= s * rpr + tc * urx
 
 
+@kernel(error_model="python")
+def gravity_into(pose, gravity, masses, coms, w):  # pragma: no cover - compiled
+    """Gravity wrench of the loads (``masses (k,)`` with centres of mass ``coms (k, 3)`` in
+    {P}) about the platform origin in {B} into ``w (6,)``: ``f = Σ m·g``,
+    ``m = Σ (R·c) × (m·g)``."""
+    for i in range(6):
+        w[i] = 0.0
+    for k in range(masses.shape[0]):
+        m = masses[k]
+        cx = pose[0, 0] * coms[k, 0] + pose[0, 1] * coms[k, 1] + pose[0, 2] * coms[k, 2]
+        cy = pose[1, 0] * coms[k, 0] + pose[1, 1] * coms[k, 1] + pose[1, 2] * coms[k, 2]
+        cz = pose[2, 0] * coms[k, 0] + pose[2, 1] * coms[k, 1] + pose[2, 2] * coms[k, 2]
+        fx = m * gravity[0]
+        fy = m * gravity[1]
+        fz = m * gravity[2]
+        w[0] += fx
+        w[1] += fy
+        w[2] += fz
+        w[3] += cy * fz - cz * fy
+        w[4] += cz * fx - cx * fz
+        w[5] += cx * fy - cy * fx

@@ -182,7 +182,7 @@ class Crane(SixLegMechanism):
 
         ``payload_mass`` defaults to the model's payload; ``payload_com`` is in {P}.
         """
-        return statics.gravity_wrench(self, pose, payload_mass, payload_com)
+        return statics.gravity_wrench(self, pose, statics.Load.of(self, payload_mass, payload_com))
 
     def tensions(
         self,
@@ -203,7 +203,8 @@ class Crane(SixLegMechanism):
         Raises:
             SingularConfigurationError: W is singular at this pose.
         """
-        return statics.tensions(self, pose, payload_mass, payload_com, wrench)
+        return statics.tensions(self, pose,
+                                statics.Load.of(self, payload_mass, payload_com, wrench))
 
     def feasibility(
         self,
@@ -213,7 +214,8 @@ class Crane(SixLegMechanism):
         wrench: ArrayLike | None = None,
     ) -> statics.FeasibilityReport:
         """Tension feasibility, plane distances and conditioning at ``pose``."""
-        return statics.feasibility(self, pose, payload_mass, payload_com, wrench)
+        return statics.feasibility(self, pose,
+                                  statics.Load.of(self, payload_mass, payload_com, wrench))
 
     def stiffness(
         self,
@@ -223,7 +225,8 @@ class Crane(SixLegMechanism):
         wrench: ArrayLike | None = None,
     ) -> FloatArray:
         """Platform stiffness ``K`` (6×6) at ``pose``: ``δw_restoring = −K·δξ``."""
-        return statics.stiffness_matrix(self, pose, payload_mass, payload_com, wrench)
+        return statics.stiffness_matrix(
+            self, pose, statics.Load.of(self, payload_mass, payload_com, wrench))
 
     def total_mass(self, payload_mass: float | None = 0.0) -> float:
         """Platform plus payload mass [kg]."""

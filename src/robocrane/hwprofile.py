@@ -23,6 +23,8 @@ from typing import Any, Literal, cast
 import numpy as np
 
 from robocrane.config import Table, read_toml
+from robocrane.control.modes import DEFAULT_BUTTONS as SEED_BUTTONS
+from robocrane.control.modes import describe_commands, valid_command
 from robocrane.devices.interfaces import N_ANALOG_CHANNELS, N_DRIVES, FloatArray
 from robocrane.errors import ConfigError
 
@@ -39,25 +41,9 @@ OPERATOR_BACKENDS: tuple[OperatorBackend, ...] = ("scripted", "spaceball", "stew
                                                   "none")
 CLOCK_BACKENDS: tuple[ClockBackend, ...] = ("sim", "monotonic")
 
-BUTTON_ACTIONS: tuple[str, ...] = (
-    "rate-zero",
-    "rate-down",
-    "rate-up",
-    "translate-one-axis",
-    "force",
-    "tool-frame",
-)
-"""What a joystick button can do (the seed's button functions, DESIGN §4)."""
-
-DEFAULT_BUTTONS: MappingProxyType[int, str] = MappingProxyType({
-    1: "rate-zero",
-    2: "rate-down",
-    3: "rate-up",
-    5: "translate-one-axis",
-    6: "force",
-    7: "tool-frame",
-})
-"""The seed's button map, used when a profile has no ``[buttons]`` table."""
+DEFAULT_BUTTONS: MappingProxyType[int, str] = MappingProxyType(dict(SEED_BUTTONS))
+"""The seed's button map (:data:`robocrane.control.modes.DEFAULT_BUTTONS`), used when a
+profile has no ``[buttons]`` table."""
 
 MAX_BUTTON = 32
 DEFAULT_PHYSICS_DT_S = 1.0 / 1000.0
@@ -249,7 +235,8 @@ class HardwareProfile:
         clock: ``"sim"`` (the plant's time) or ``"monotonic"``.
         sim: simulator settings (used by the ``sim`` backends).
         timeouts: operator and heartbeat timeouts.
-        buttons: button number (1-based) → action (:data:`BUTTON_ACTIONS`).
+        buttons: button number (1-based) → command (any of
+            :data:`robocrane.control.modes.COMMANDS`).
         calibration: identified friction, or None (use the model's).
     """
 
@@ -478,7 +465,9 @@ def _buttons(root: _Table) -> MappingProxyType[int, str]:
             raise t.fail(key, "button keys are button numbers (1, 2, ...)") from None
         if not 1 <= n <= MAX_BUTTON or str(n) != key.strip():
             raise t.fail(key, f"button numbers are 1..{MAX_BUTTON}")
-        action = t.string(key, choices=BUTTON_ACTIONS)
+        action = t.string(key)
+        if not valid_command(action):
+            raise t.fail(key, f"unknown command {action!r} (commands: {describe_commands()})")
         if action in seen:
             raise t.fail(key, f"action {action!r} is already on button {seen[action]}")
         seen[action] = n

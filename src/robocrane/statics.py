@@ -21,7 +21,7 @@ displacement ``δξ = (δp, δθ)``. It has three parts:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -37,65 +37,74 @@ if TYPE_CHECKING:
 FloatArray = NDArray[np.float64]
 
 
-def _loads(
-    crane: Crane, payload_mass: float | None, payload_com: ArrayLike | None
-) -> tuple[tuple[float, FloatArray], tuple[float, FloatArray]]:
-    """(mass, centre of mass in {P}) of platform and payload."""
-    if payload_mass is None:
-        m_l = crane.payload.mass_kg
-        c_l = crane.payload.com_m if payload_com is None else np.asarray(payload_com, float)
-    else:
-        m_l = float(payload_mass)
-        c_l = _ZERO3 if payload_com is None else np.asarray(payload_com, dtype=np.float64)
-    if not (math.isfinite(m_l) and m_l >= 0.0):
-        raise RobocraneError(f"payload mass must be finite and not negative, got {m_l}")
-    if c_l.shape != (3,) or not math.isfinite(float(c_l.sum())):
-        raise RobocraneError(f"payload centre of mass must be 3 finite numbers, got {c_l}")
-    return (crane.platform.mass_kg, crane.platform.com_m), (m_l, c_l)
-
-
 _ZERO3 = np.zeros(3)
 _ZERO3.setflags(write=False)
+_ZERO6 = np.zeros(6)
+_ZERO6.setflags(write=False)
 
 
-def gravity_wrench(
-    crane: Crane,
-    pose: ArrayLike,
-    payload_mass: float | None = 0.0,
-    payload_com: ArrayLike | None = None,
-) -> FloatArray:
-    """Gravity wrench ``(f, m)`` on platform + payload about the platform origin, in {B}."""
-    t = as_pose(pose)
-    rot = t[:3, :3]
-    gx, gy, gz = crane.gravity.tolist()
-    w = [0.0] * 6
-    for mass, com in _loads(crane, payload_mass, payload_com):
-        cx, cy, cz = (rot @ com).tolist()  # R·c
-        fx, fy, fz = mass * gx, mass * gy, mass * gz
-        w[0] += fx
-        w[1] += fy
-        w[2] += fz
-        w[3] += cy * fz - cz * fy
-        w[4] += cz * fx - cx * fz
-        w[5] += cx * fy - cy * fx
-    return np.array(w)
+@dataclass(frozen=True, eq=False)
+class Load:
+    """What the platform carries besides its own weight: a payload and an extra wrench.
+
+    Attributes:
+        payload_mass_kg: the payload's mass [kg].
+        payload_com_m: its centre of mass in {P} [m].
+        wrench: an extra external wrench ``(f, m)`` on the platform, about its origin,
+            in {B} [N, N·m] (zeros when none).
+    """
+
+    payload_mass_kg: float = 0.0
+    payload_com_m: FloatArray = field(default_factory=lambda: _ZERO3)
+    wrench: FloatArray = field(default_factory=lambda: _ZERO6)
+
+    @classmethod
+    def of(cls, crane: Crane, payload_mass: float | None = 0.0,
+           payload_com: ArrayLike | None = None, wrench: ArrayLike | None = None) -> Load:
+        """A validated load; ``payload_mass=None`` is the model's default payload (with its
+        centre of mass unless ``payload_com`` is given).
+
+        Raises:
+            RobocraneError: a negative or non-finite mass, centre of mass or wrench.
+        """
+        if payload_mass is None:
+            m_l = crane.payload.mass_kg
+            c_l = crane.payload.com_m if payload_com is None else np.asarray(payload_com, float)
+        else:
+            m_l = float(payload_mass)
+            c_l = _ZERO3 if payload_com is None else np.asarray(payload_com, dtype=np.float64)
+        if not (math.isfinite(m_l) and m_l >= 0.0):
+            raise RobocraneError(f"payload mass must be finite and not negative, got {m_l}")
+        if c_l.shape != (3,) or not math.isfinite(float(c_l.sum())):
+            raise RobocraneError(f"payload centre of mass must be 3 finite numbers, got {c_l}")
+        w = _ZERO6
+        if wrench is not None:
+            w = np.asarray(wrench, dtype=np.float64)
+            if w.shape != (6,) or not np.all(np.isfinite(w)):
+                raise RobocraneError(f"wrench must be 6 finite numbers (f, m), got {w}")
+        return cls(m_l, c_l, w)
+
+    def masses(self, crane: Crane) -> FloatArray:
+        """``(2,)`` masses of platform and payload [kg]."""
+        return np.array([crane.platform.mass_kg, self.payload_mass_kg])
+
+    def coms(self, crane: Crane) -> FloatArray:
+        """``(2, 3)`` their centres of mass in {P} [m]."""
+        return np.vstack([crane.platform.com_m, self.payload_com_m])
 
 
-def external_wrench(
-    crane: Crane,
-    pose: ArrayLike,
-    payload_mass: float | None = 0.0,
-    payload_com: ArrayLike | None = None,
-    wrench: ArrayLike | None = None,
-) -> FloatArray:
-    """Gravity plus an optional extra wrench ``(f, m)`` about the platform origin, in {B}."""
-    w = gravity_wrench(crane, pose, payload_mass, payload_com)
-    if wrench is not None:
-        extra = np.asarray(wrench, dtype=np.float64)
-        if extra.shape != (6,) or not np.all(np.isfinite(extra)):
-            raise RobocraneError(f"wrench must be 6 finite numbers (f, m), got {extra}")
-        w = w + extra
+def gravity_wrench(crane: Crane, pose: ArrayLike, load: Load) -> FloatArray:
+    """Gravity wrench ``(f, m)`` on platform + payload about the platform origin, in {B}
+    (the compiled :func:`robocrane._kernels.gravity_into`, which the controller uses too)."""
+    w = np.empty(6)
+    _kernels.gravity_into(np.ascontiguousarray(as_pose(pose)), crane.gravity,
+                          load.masses(crane), load.coms(crane), w)
     return w
+
+
+def external_wrench(crane: Crane, pose: ArrayLike, load: Load) -> FloatArray:
+    """Gravity plus the load's extra wrench ``(f, m)`` about the platform origin, in {B}."""
+    return gravity_wrench(crane, pose, load) + load.wrench
 
 
 def solve_tensions(w_matrix: FloatArray, w_ext: FloatArray) -> FloatArray:
@@ -109,16 +118,10 @@ def solve_tensions(w_matrix: FloatArray, w_ext: FloatArray) -> FloatArray:
     return t
 
 
-def tensions(
-    crane: Crane,
-    pose: ArrayLike,
-    payload_mass: float | None = 0.0,
-    payload_com: ArrayLike | None = (0.0, 0.0, 0.0),
-    wrench: ArrayLike | None = None,
-) -> FloatArray:
+def tensions(crane: Crane, pose: ArrayLike, load: Load) -> FloatArray:
     """The unique cable tensions at ``pose`` [N] (see :meth:`Crane.tensions`)."""
     t = as_pose(pose)
-    w_ext = external_wrench(crane, t, payload_mass, payload_com, wrench)
+    w_ext = external_wrench(crane, t, load)
     return solve_tensions(crane.structure_matrix(t), w_ext)
 
 
@@ -191,18 +194,12 @@ SINGULAR_CONDITION = 1e12
 """Condition number of W above which the tensions are reported as meaningless."""
 
 
-def feasibility(
-    crane: Crane,
-    pose: ArrayLike,
-    payload_mass: float | None = 0.0,
-    payload_com: ArrayLike | None = (0.0, 0.0, 0.0),
-    wrench: ArrayLike | None = None,
-) -> FeasibilityReport:
+def feasibility(crane: Crane, pose: ArrayLike, load: Load) -> FeasibilityReport:
     """Check a pose against the tension limits and the upper-plane safety distance."""
     t = as_pose(pose)
     w_matrix = crane.structure_matrix(t)
     cond = float(np.linalg.cond(w_matrix))
-    w_ext = external_wrench(crane, t, payload_mass, payload_com, wrench)
+    w_ext = external_wrench(crane, t, load)
     if not np.isfinite(cond) or cond > SINGULAR_CONDITION:
         tens = np.full(6, np.nan)
         cond = np.inf
@@ -238,16 +235,11 @@ def feasibility(
     )
 
 
-def load_stiffness(
-    crane: Crane,
-    pose: ArrayLike,
-    payload_mass: float | None = 0.0,
-    payload_com: ArrayLike | None = (0.0, 0.0, 0.0),
-) -> FloatArray:
+def load_stiffness(crane: Crane, pose: ArrayLike, load: Load) -> FloatArray:
     """``K_load = −∂w_gravity/∂ξ``: gravity's moment arm turning with the platform (6×6)."""
     rot = as_pose(pose)[:3, :3]
     k = np.zeros((6, 6))
-    for mass, com in _loads(crane, payload_mass, payload_com):
+    for mass, com in zip(load.masses(crane), load.coms(crane), strict=True):
         k[3:, 3:] -= skew(mass * crane.gravity) @ skew(rot @ com)
     return k
 
@@ -262,13 +254,7 @@ def geometric_stiffness(crane: Crane, pose: ArrayLike, tensions: ArrayLike) -> F
     return out
 
 
-def tension_jacobian(
-    crane: Crane,
-    pose: ArrayLike,
-    payload_mass: float | None = 0.0,
-    payload_com: ArrayLike | None = (0.0, 0.0, 0.0),
-    wrench: ArrayLike | None = None,
-) -> tuple[FloatArray, FloatArray]:
+def tension_jacobian(crane: Crane, pose: ArrayLike, load: Load) -> tuple[FloatArray, FloatArray]:
     """Static tensions and their derivative along a twist displacement.
 
     Differentiating ``W·t + w = 0``: ``W·δt = (K_geo + K_load)·δξ``, so
@@ -281,22 +267,14 @@ def tension_jacobian(
     """
     t_pose = as_pose(pose)
     w_matrix = crane.structure_matrix(t_pose)
-    w_ext = external_wrench(crane, t_pose, payload_mass, payload_com, wrench)
+    w_ext = external_wrench(crane, t_pose, load)
     tens = solve_tensions(w_matrix, w_ext)
-    k = geometric_stiffness(crane, t_pose, tens) + load_stiffness(
-        crane, t_pose, payload_mass, payload_com
-    )
+    k = geometric_stiffness(crane, t_pose, tens) + load_stiffness(crane, t_pose, load)
     jac = np.asarray(np.linalg.solve(w_matrix, k), dtype=np.float64)
     return tens, jac
 
 
-def stiffness_matrix(
-    crane: Crane,
-    pose: ArrayLike,
-    payload_mass: float | None = 0.0,
-    payload_com: ArrayLike | None = (0.0, 0.0, 0.0),
-    wrench: ArrayLike | None = None,
-) -> FloatArray:
+def stiffness_matrix(crane: Crane, pose: ArrayLike, load: Load) -> FloatArray:
     """Platform stiffness ``K`` (6×6): elastic + geometric + load terms (module docstring).
 
     ``δw = −K·δξ`` for a small displacement ``δξ = (δp, δθ)`` in {B} about the
@@ -304,12 +282,10 @@ def stiffness_matrix(
     """
     t = as_pose(pose)
     w_matrix = crane.structure_matrix(t)
-    w_ext = external_wrench(crane, t, payload_mass, payload_com, wrench)
+    w_ext = external_wrench(crane, t, load)
     tens = solve_tensions(w_matrix, w_ext)
     lengths = crane.cable_lengths(t)
     ea = crane.cables.ea_n
     k_axial = (ea + tens) / lengths  # EA / λ with λ = L·EA/(EA + t)
     k_elastic = (w_matrix * k_axial) @ w_matrix.T
-    return k_elastic + geometric_stiffness(crane, t, tens) + load_stiffness(
-        crane, t, payload_mass, payload_com
-    )
+    return k_elastic + geometric_stiffness(crane, t, tens) + load_stiffness(crane, t, load)

@@ -9,7 +9,7 @@ from robocrane.control.core.check import CHECK_WORKSPACE, check_step
 from robocrane.control.core.statics import STATE_OK, STATICS_WORKSPACE, tension_state
 from robocrane.crane import Crane
 from robocrane.poses import integrate_twist
-from robocrane.statics import tension_jacobian
+from robocrane.statics import Load, tension_jacobian
 
 from ..conftest import random_poses
 
@@ -27,7 +27,7 @@ def test_tension_state_matches_statics(crane: Crane) -> None:
     for pose in random_poses(crane, rng, 20):
         st = tension_state(pose, crane.base_points, crane.platform_points, crane.gravity, masses,
                            coms, np.zeros(6), w, lengths, t, jac, ws)
-        t_ref, j_ref = tension_jacobian(crane, pose, m, com)
+        t_ref, j_ref = tension_jacobian(crane, pose, Load.of(crane, m, com))
         assert st == STATE_OK
         np.testing.assert_allclose(t, t_ref, rtol=1e-10)
         np.testing.assert_allclose(jac, j_ref, rtol=1e-9, atol=1e-9 * np.abs(j_ref).max())

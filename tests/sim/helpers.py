@@ -8,7 +8,7 @@ from robocrane.crane import Crane
 from robocrane.devices.interfaces import wrapped_difference
 from robocrane.poses import integrate_twist
 from robocrane.sim import SimOptions, SimulatedCrane
-from robocrane.statics import gravity_wrench
+from robocrane.statics import Load, gravity_wrench
 
 
 def damped_options(crane: Crane, rate_per_s: float = 2.0, **kwargs: object) -> SimOptions:
@@ -59,7 +59,7 @@ def elastic_equilibrium(crane: Crane, lam: np.ndarray, guess: np.ndarray,
     def residual(pose: np.ndarray) -> np.ndarray:
         lengths = crane.cable_lengths(pose)
         t = mask * np.maximum(0.0, ea * (lengths - lam) / lam)
-        w = gravity_wrench(crane, pose, payload_mass, com)
+        w = gravity_wrench(crane, pose, Load.of(crane, payload_mass, com))
         if wrench is not None:
             w = w + wrench
         return crane.structure_matrix(pose) @ t + w

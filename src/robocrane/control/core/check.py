@@ -14,9 +14,8 @@ from __future__ import annotations
 import math
 
 from robocrane._jit import kernel
-from robocrane._kernels import _apply_step, solve6, structure_into
+from robocrane._kernels import _apply_step, gravity_into, solve6, structure_into
 from robocrane.control.core.qp import BIT_EXACT_CHECK
-from robocrane.control.core.statics import gravity_into
 from robocrane.control.views import view2d
 
 CHECK_WORKSPACE = 120

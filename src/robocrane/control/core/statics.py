@@ -4,7 +4,8 @@ torque paths).
 * :func:`tension_state` — at a pose: W, the cable lengths, the static tensions t and
   their twist Jacobian ``J_t = W⁻¹·(K_geo + K_load)`` (see :mod:`robocrane.statics`,
   the readable reference these are tested against bit for bit or to rounding);
-* :func:`gravity_into` — the gravity wrench of the loads about the platform origin;
+* :func:`~robocrane._kernels.gravity_into` — the gravity wrench of the loads about the
+  platform origin (the library's, behind :func:`robocrane.statics.gravity_wrench`);
 * :func:`lu6` / :func:`lu6_solve` / :func:`lu6_solve_columns` — W factored once for
   several right-hand sides, with the elimination of :func:`robocrane._kernels.solve6`;
 * :func:`plane_rows` — the attachment points' distances below the upper plane.
@@ -16,7 +17,7 @@ from __future__ import annotations
 
 from robocrane._jit import kernel
 from robocrane._kernels import geometric_stiffness_into as geometric_stiffness
-from robocrane._kernels import structure_into
+from robocrane._kernels import gravity_into, structure_into
 from robocrane.control.views import view2d
 
 STATE_OK = 0
@@ -24,27 +25,6 @@ STATE_SINGULAR = 1
 
 STATICS_WORKSPACE = 150
 """float64 entries of :func:`tension_state`'s workspace."""
-
-
-@kernel(error_model="python")
-def gravity_into(pose, gravity, masses, coms, w):  # pragma: no cover - compiled
-    """Gravity wrench of the loads about the platform origin in {B} into ``w (6,)``."""
-    for i in range(6):
-        w[i] = 0.0
-    for k in range(masses.shape[0]):
-        m = masses[k]
-        cx = pose[0, 0] * coms[k, 0] + pose[0, 1] * coms[k, 1] + pose[0, 2] * coms[k, 2]
-        cy = pose[1, 0] * coms[k, 0] + pose[1, 1] * coms[k, 1] + pose[1, 2] * coms[k, 2]
-        cz = pose[2, 0] * coms[k, 0] + pose[2, 1] * coms[k, 1] + pose[2, 2] * coms[k, 2]
-        fx = m * gravity[0]
-        fy = m * gravity[1]
-        fz = m * gravity[2]
-        w[0] += fx
-        w[1] += fy
-        w[2] += fz
-        w[3] += cy * fz - cz * fy
-        w[4] += cz * fx - cx * fz
-        w[5] += cx * fy - cy * fx
 
 
 @kernel(error_model="python")
