@@ -1,6 +1,7 @@
 # The two commands of the README:
 #   make demo   set up (venv + dependencies) and run the main job on the simulated crane
-#   make test   set up and run the whole test suite (ruff, mypy, pytest, README snippets)
+#   make test   set up and run the whole test suite (ruff, mypy, pytest, README snippets), then
+#               the control and sim tests once more bounds-checked (NUMBA_BOUNDSCHECK=1, fresh cache)
 # Each creates .venv with the Python 3.11 found on the machine and installs what it needs.
 
 PYTHON ?= $(shell command -v python3.11 || command -v python3)
@@ -23,6 +24,9 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest
+	@echo "bounds-checked: the control and sim tests again with NUMBA_BOUNDSCHECK=1 in a fresh kernel cache"
+	tmp=$$(mktemp -d) && NUMBA_BOUNDSCHECK=1 NUMBA_CACHE_DIR=$$tmp $(PY) -m pytest -q tests/control tests/sim; \
+	  status=$$?; rm -rf $$tmp; exit $$status
 
 bench: $(STAMP)
 	$(VENV)/bin/robocrane bench

@@ -36,6 +36,8 @@ MUTATED = '''def fill_cable_speed(c, lower, upper, q, cmd, p):  # pragma: no cov
 
 
 @pytest.mark.slow
+@pytest.mark.skipif(os.environ.get("NUMBA_BOUNDSCHECK") == "1",
+                    reason="runs its own bounds-checked process (once is enough)")
 def test_a_block_overrun_is_a_latched_fault_under_boundscheck(tmp_path: Path) -> None:
     pytest.importorskip("mujoco")
     tree = tmp_path / "src"
