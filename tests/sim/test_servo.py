@@ -51,7 +51,8 @@ def test_trapezoid_move_of_one_winch_follows_the_profile(crane: Crane, direction
     target[i] += round(direction * dist * cpm[i])
     vmax, amax = np.full(6, v) * np.abs(cpm), np.full(6, a) * np.abs(cpm)
     sim.drives.command_position(target, vmax, amax)
-    n = round(2.0 / sim.dt_s)
+    # (the move takes 1.25 s; the integral's slow corner, ω/20, settles the last counts)
+    n = round(3.0 / sim.dt_s)
     t = np.arange(1, n + 1) * sim.dt_s
     counts = np.empty((n, 6))
     vref = np.empty(n)
@@ -307,3 +308,27 @@ def test_board_handlers_are_loaded_before_their_first_call() -> None:
     done = subprocess.run([sys.executable, "-c", WARM_CHECK], env=env, capture_output=True,
                           text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
+
+
+def test_loaded_platform_near_the_upper_plane_does_not_oscillate(large: Crane) -> None:
+    """Near the upper plane a loaded platform's vertical bounce is slow (~2 Hz) and lightly
+    damped; the boards holding constant set-points must not feed it (an integral corner
+    too close to it grew a 29 mm, 2.2 Hz limit cycle, held only by torque saturation).
+    Kicked by a 3 kN pull for 0.1 s, the swing dies away."""
+    from robocrane.poses import pose_from_xyzrpy
+
+    sim = SimulatedCrane(large, payload_mass=800.0, pose=pose_from_xyzrpy(0, 0, 0.66, 0, 0, 0))
+    sim.drives.enable()
+    held = read(sim).astype(np.int64)
+    v = np.abs(counts_per_m(sim)) * 0.3
+    sim.drives.command_position(held, v, 10 * v)
+    sim.apply_external_wrench([0, 0, -3000.0, 0, 0, 0])
+    sim.step(100)
+    sim.apply_external_wrench(None)
+    z = np.empty(4000)
+    for j in range(len(z)):
+        sim.step(1)
+        z[j] = sim.pose()[2, 3]
+    first, last = np.ptp(z[:500]), np.ptp(z[-500:])
+    assert first > 0.01  # the kick did swing it
+    assert last < 0.1 * first, (first, last)

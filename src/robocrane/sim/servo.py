@@ -10,10 +10,17 @@ Effective mass seen at the cable, per winch: ``m = J·(N/r)² + M/6`` (the drum
 inertia reflected to the cable plus a sixth of platform and payload). With
 the loop bandwidth ``ω = 2π·f`` (``servo_bandwidth_hz``)::
 
-    Kp = m·ω²·(r/N)    Kd = 2·ζ·m·ω·(r/N)    Ki = Kp·ω/6     [N·m per m, per m/s, per m·s]
+    Kp = m·ω²·(r/N)    Kd = 2·ζ·m·ω·(r/N)    Ki = Kp·ω/20    [N·m per m, per m/s, per m·s]
 
 the derivative filtered with ``τ_d = 1/(6ω)`` (it also smooths the count
-quantisation). The velocity mode (amplifier under armature feedback) is a PI
+quantisation). The integral's corner ``Ki/Kp = ω/20`` stays well below the
+platform-on-cables modes: near the upper plane the vertical bounce of a loaded
+platform drops to about 2 Hz, and an integral corner at ``ω/6`` (1.3 Hz at 8 Hz
+bandwidth) gave the loop enough phase lag there to feed the lightly damped mode —
+a growing oscillation with constant set-points, held only by torque saturation
+(29 mm, 2.2 Hz at 800 kg). At ``ω/20`` it decays (``tests/sim/test_servo.py``).
+
+The velocity mode (amplifier under armature feedback) is a PI
 loop on the motor speed with bandwidth ``4ω`` on the motor-side inertia
 ``J + (M/6)·(r/N)²``. The integrators are limited to the torque limit.
 """
@@ -33,6 +40,8 @@ FloatArray = NDArray[np.float64]
 
 DAMPING_RATIO = 0.8
 """Damping ratio of the position loop."""
+INTEGRAL_CORNER = 20.0
+"""The position loop's integral corner is its bandwidth over this (``Ki = Kp·ω/20``)."""
 BRAKE_FACTOR = 2.0
 """Brake holding torque as a multiple of the motor torque limit."""
 
@@ -69,7 +78,7 @@ def tune_servo(crane: Crane, total_mass_kg: float, bandwidth_hz: float) -> Servo
     om = 2.0 * math.pi * bandwidth_hz
     kp = m_cable * om**2 * rn
     kd = 2.0 * DAMPING_RATIO * m_cable * om * rn
-    ki = kp * om / 6.0
+    ki = kp * om / INTEGRAL_CORNER
     j_motor = w.inertia_kg_m2 + total_mass_kg / 6.0 * rn**2
     omv = 4.0 * om
     kv = j_motor * omv
