@@ -87,6 +87,15 @@ class MotionLimits:
     platform_angular_speed_rad_s: float
     platform_accel_m_s2: float
     platform_angular_accel_rad_s2: float
+    platform_jerk_m_s3: float = 2.0
+    platform_angular_jerk_rad_s3: float = 2.0
+
+    @property
+    def stopping_time_s(self) -> float:
+        """How long the platform takes to stop from full speed at the acceleration
+        limits (the slower of translation and rotation) [s]."""
+        return max(self.platform_speed_m_s / self.platform_accel_m_s2,
+                   self.platform_angular_speed_rad_s / self.platform_angular_accel_rad_s2)
 
 
 @dataclass(frozen=True, eq=False)

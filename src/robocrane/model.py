@@ -254,14 +254,19 @@ def _crane(root: Table, file: str) -> Crane:
     et.finish()
 
     lt = root.table("limits")
+    p_acc = lt.number("platform_accel_m_s2", positive=True)
+    p_ang = lt.number("platform_angular_accel_rad_s2", positive=True)
     limits = MotionLimits(
         lt.number("cable_speed_m_s", positive=True),
         lt.number("cable_accel_m_s2", positive=True),
         lt.number("cable_jerk_m_s3", positive=True),
         lt.number("platform_speed_m_s", positive=True),
         lt.number("platform_angular_speed_rad_s", positive=True),
-        lt.number("platform_accel_m_s2", positive=True),
-        lt.number("platform_angular_accel_rad_s2", positive=True),
+        p_acc,
+        p_ang,
+        # (by default the acceleration builds up in a tenth of a second)
+        lt.number("platform_jerk_m_s3", 10.0 * p_acc, positive=True),
+        lt.number("platform_angular_jerk_rad_s3", 10.0 * p_ang, positive=True),
     )
     lt.finish()
 

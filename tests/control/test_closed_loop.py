@@ -95,14 +95,19 @@ def test_stops_at_the_upper_plane_and_moves_away(large: Crane) -> None:
                           (0.0, "button", "rate-up"), (0.0, "button", "rate-up"),
                           (0.0, "button", "rate-up"), (0.0, "button", "rate-up"),
                           (0.1, "input", [0, 0, -1, 0, 0, 0]),  # up (Z is down)
-                          (9.0, "input", [0, 0, 1, 0, 0, 0])], duration_s=10.0,
+                          (11.0, "input", [0, 0, 1, 0, 0, 0])], duration_s=12.0,
                   payload_mass=100.0, start_pose=pose_from_xyzrpy(0, 0, 1.1))
     assert not tr.status.fault[-1] and (tr.mode == "rate").all()
     dist = [large.plane_distances(p).min() for p in tr.pose_cmd]
-    k9 = int(9.0 / 0.001)
+    k9 = int(11.0 / 0.001)
     assert min(dist) >= d_min - 1e-9
-    assert dist[k9 - 1] < d_min + 0.05  # it got there and stopped at the margin
+    assert dist[k9 - 1] < d_min + 0.005  # it got there and stopped at the margin
     assert np.ptp(tr.pose[k9 - 500:k9, 2, 3]) < 2e-3  # standing still against the limit
+    # it slowed within the platform's acceleration limit (the limit's time constant is
+    # its stopping time): no jolt that would overshoot on the real crane
+    z = tr.pose_cmd[:, 2, 3]
+    acc = np.diff(z, 2) / 0.001**2
+    assert np.abs(acc).max() < large.limits.platform_accel_m_s2 * 1.05  # type: ignore[union-attr]
     assert tr.pose[-1][2, 3] > tr.pose[k9][2, 3] + 0.03  # and moves away when commanded
     _tensions_within(large, tr)
 
@@ -111,9 +116,9 @@ def test_stops_before_slack_far_lateral(large: Crane) -> None:
     tr = simulate(large, [(0.0, "button", "servo"), (0.0, "button", "rate-up"),
                           (0.0, "button", "rate-up"), (0.0, "button", "rate-up"),
                           (0.0, "button", "rate-up"), (0.0, "button", "rate-up"),
-                          (0.1, "input", [1, 0, 0, 0, 0, 0]), (20.0, "input", [-1, 0, 0, 0, 0, 0])],
-                  duration_s=22.0, payload_mass=100.0, start_pose=pose_from_xyzrpy(1.0, 0, 3.0))
-    k = int(20.0 / 0.001)
+                          (0.1, "input", [1, 0, 0, 0, 0, 0]), (23.0, "input", [-1, 0, 0, 0, 0, 0])],
+                  duration_s=25.0, payload_mass=100.0, start_pose=pose_from_xyzrpy(1.0, 0, 3.0))
+    k = int(23.0 / 0.001)
     margin = large.cables.t_min_n + large.safety.tension_margin_n
     assert tr.tensions[k - 500:k].min() < margin + 150  # it went to the tension margin
     assert np.ptp(tr.pose[k - 500:k, 0, 3]) < 2e-3
@@ -125,14 +130,14 @@ def test_keeps_clear_of_an_obstacle(large: Crane) -> None:
     """Lowering the platform over the work table stops it above the table top."""
     start = pose_from_xyzrpy(0.6, -0.3, 4.5)
     tr = simulate(large, [(0.0, "button", "servo"), (0.1, "input", [0, 0, 1, 0, 0, 0]),
-                          (6.0, "input", [0, 0, -1, 0, 0, 0])], duration_s=7.0,
+                          (9.0, "input", [0, 0, -1, 0, 0, 0])], duration_s=10.0,
                   payload_mass=100.0, start_pose=start)
     table_top = 5.0
     plate_z = tr.pose[:, 2, 3] + large.force_sensor.position_m[2]  # type: ignore[union-attr]
     assert plate_z.max() < table_top  # never touched
-    assert plate_z[5900] > table_top - 0.1  # but went close
+    assert plate_z[8900] > table_top - 0.1  # but went close
     assert np.abs(tr.force_z).max() < 1.0
-    assert tr.pose[-1][2, 3] < tr.pose[6000][2, 3] - 0.01
+    assert tr.pose[-1][2, 3] < tr.pose[9000][2, 3] - 0.01
 
 
 def test_buttons_and_rate_throttle(large: Crane) -> None:

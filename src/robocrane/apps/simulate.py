@@ -338,7 +338,7 @@ class _Recorder:
         self.pose[k] = sim.pose()
         self.est[k] = ctl.pose_est
         self.cmd[k] = ctl.pose_cmd
-        self.lcmd[k] = ctl.profiles.position
+        self.lcmd[k] = ctl.lengths_cmd
         self.lmeas[k] = ctl.lengths_meas
         self.tens[k] = sim.tensions()
         self.fz[k] = st.force_z_n

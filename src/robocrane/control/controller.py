@@ -5,14 +5,16 @@ The cycle (DESIGN §4), each stage timed on the status:
 1. **sense** — encoder counts → cable lengths (counter wrap unwrapped, jumps
    detected), the A/D → contact force Fz, the operator input, drive status;
 2. **estimate** — forward kinematics warm-started from the last estimate;
-3. **decide** — commands from buttons (edges), the mode logic, and the desired
+3. **decide** — commands from buttons (edges), the mode logic, and the target
    twist: the operator's in the chosen frame scaled by the rate, the force
    mode's admittance along platform Z, or the home move;
-4. **qp** — one QP in the platform twist (:mod:`robocrane.control.core.qp`);
-5. **check** — the exact tensions at the next commanded pose; the step is
+4. **shape** — ruckig makes the target twist jerk-limited and keeps its direction
+   (phase-synchronised), within the platform's acceleration and jerk limits;
+5. **qp** — one QP in the platform twist that tracks the shaped twist and keeps
+   every limit (:mod:`robocrane.control.core.qp`);
+6. **check** — the exact tensions at the next commanded pose; the step is
    halved until they are within limits (an infeasible pose is never commanded);
-6. **shape** — ruckig turns the commanded cable lengths into jerk-limited,
-   phase-synchronised set-points;
+   the set-points are that pose's cable lengths — what is driven is what was checked;
 7. **output** — position or velocity set-points to the drives, or torques
    (:mod:`robocrane.control.torque`) to the D/A path.
 
@@ -38,7 +40,7 @@ from typing import Any, cast
 import numpy as np
 from numpy.typing import NDArray
 
-from robocrane.control.core import decide, sense
+from robocrane.control.core import decide, sense, supervise
 from robocrane.control.core.qp import STATUS_NAMES
 from robocrane.control.core.shape import PROFILE_ERROR
 from robocrane.control.cycle import Cycle, payload_half_extents
@@ -46,6 +48,7 @@ from robocrane.control.modes import (
     FRAME_BASE_ALIGNED,
     FRAME_NAMES,
     FRAME_TOOL,
+    FRAME_TWIST,
     MODE_NAMES,
     Mode,
     ModeState,
@@ -76,8 +79,13 @@ BOARD_ACCEL_FACTOR = 8.0
 """Servo-board trapezoid acceleration limit relative to the model's (the jerk-limited
 profile is already within the model's limits; the board must not lag it)."""
 
-STAGES = ("sense", "estimate", "decide", "qp", "check", "shape", "output", "total")
-T_SENSE, T_ESTIMATE, T_DECIDE, T_QP, T_CHECK, T_SHAPE, T_OUTPUT, T_TOTAL = range(len(STAGES))
+STAGES = ("sense", "estimate", "supervise", "decide", "shape", "qp", "check", "output",
+          "total")
+(T_SENSE, T_ESTIMATE, T_SUPERVISE, T_DECIDE, T_SHAPE, T_QP, T_CHECK, T_OUTPUT,
+ T_TOTAL) = range(len(STAGES))
+
+BRAKE_ON = frozenset({supervise.SUP_STUCK, supervise.SUP_DIVERGENCE})
+"""Supervision faults that stop the winches with their brakes, not a profiled halt."""
 
 _perf_counter = time.perf_counter
 
@@ -207,13 +215,15 @@ class Controller:
                               tool=self.tools[0] if self.tools else "")
         # the state the rest of the project reads (views of the cycle's state)
         self.qp = c.qp
-        self.profiles = c.profiles
+        self.profile = c.profile
         self.clearance = c.clearance
         self.pose_est, self.pose_cmd = c.pose_est, c.pose_cmd
         self.lengths_meas, self.lspeed_meas = c.lengths_meas, c.lspeed_meas
         self.t_meas, self.cells = c.t_meas, c.cells
         self.masses, self.coms, self.extra = c.masses, c.coms, c.extra
-        self.axes, self.xi_des = c.axes, c.xi_des
+        self.axes, self.xi_des, self.target = c.axes, c.xi_des, c.target
+        self.lengths_cmd = c.lengths_next
+        """The set-points: the commanded pose's cable lengths [m]."""
         self.coulomb, self.viscous, self.torques = (self.torque.coulomb, self.torque.viscous,
                                                     self.torque.torques)
         self.board_v_counts = np.abs(c.cpm) * (lim.cable_speed_m_s * BOARD_SPEED_FACTOR)
@@ -270,7 +280,7 @@ class Controller:
         c.pose_cmd[:] = res.pose
         c.pose_guess[:] = res.pose
         c.lengths_prev[:] = c.lengths_meas
-        c.profiles.reset(c.lengths_meas)
+        c.hold_here()
         self._started = True
 
     def command(self, name: str) -> bool:
@@ -335,8 +345,19 @@ class Controller:
         st.fk_residual_m = resid = float(c.fk_info[2])
         if not accepted and not self.mode.mode.latched:
             self._fault(f"forward kinematics failed (residual {resid:.2e} m)")
+        ts = clock()
+        tm[T_ESTIMATE] = ts - t1
+        # supervise: the sensors against the model (while the platform is under control)
+        mode = self.mode.mode
+        if mode.moves:
+            sup = c.supervise(ds.saturated, mode.path == "setpoint",
+                              self.settings.output != "torque")
+            if sup:
+                # a drive whose encoder cannot be trusted cannot halt along a profile (its
+                # loop is blind): then the brakes stop all six at once
+                self._fault(c.supervision_reason(sup), brake=sup in BRAKE_ON)
         t2 = clock()
-        tm[T_ESTIMATE] = t2 - t1
+        tm[T_SUPERVISE] = t2 - ts
         # 3. decide: buttons (press edges), then the desired twist
         buttons = op.buttons
         if buttons != self.buttons_prev:
@@ -352,49 +373,52 @@ class Controller:
             return
         if stale:  # (the sense stage copied the axes)
             c.axes[:] = 0.0
-        self._desired_twist(mode, fz)
+        frame = self._target(mode)
         t3 = clock()
         tm[T_DECIDE] = t3 - t2
+        # 4. shape: the target jerk-limited, its direction kept, as the twist to track
+        if c.shape(frame) == PROFILE_ERROR:
+            self._fault("the twist profile rejected its input (not finite)")
+            return
+        if mode.force_control:
+            # admittance along platform Z: the operator keeps the other five axes
+            s = self.settings
+            decide.add_admittance(c.xi_des, c.pose_cmd[:3, :3], fz, s.force_setpoint_n,
+                                  s.force_gain_m_s_per_n, s.force_speed_m_s)
+        t4 = clock()
+        tm[T_SHAPE] = t4 - t3
         if mode.path == "torque":
             self._stiffness_cycle(st)
             st.timings_s[T_QP:T_OUTPUT] = 0.0
-            tm[T_OUTPUT] = clock() - t3
+            tm[T_OUTPUT] = clock() - t4
             return
-        # 4. qp at the commanded pose
+        # 5. qp at the commanded pose
         s = self.settings
         d_safe = s.force_clearance_m if mode.force_control else s.clearance_m
         st.qp_ok = ok = c.solve_qp(d_safe, self.number)
-        t4 = clock()
-        tm[T_QP] = t4 - t3
-        # 5. exact check of the next commanded pose
-        c.check(ok)
         t5 = clock()
-        tm[T_CHECK] = t5 - t4
+        tm[T_QP] = t5 - t4
+        # 6. exact check of the next commanded pose: its cable lengths are the set-points
+        c.check(ok)
+        t6 = clock()
+        tm[T_CHECK] = t6 - t5
         st.step_fraction = frac = c.step_fraction
         if frac > 0.0:
             st.min_margin_n = c.min_margin_n
             st.limiting_cable = c.limiting_cable
         st.active = c.active_bits
-        # 6. shape: the profiles towards the checked pose's cable lengths
-        code = c.shape()
-        t6 = clock()
-        tm[T_SHAPE] = t6 - t5
-        if code == PROFILE_ERROR:
-            self._fault("profile generator rejected its input")
-            return
         # 7. output
         if s.output == "position":
-            # the boards' own trapezoid limits sit above the profile's so they follow it
+            # the boards' own trapezoid limits sit above the set-points' so they follow
             c.output_counts()
             drives.command_position(c.setpoint_counts, self.board_v_counts,
                                     self.board_a_counts)
         elif s.output == "velocity":
-            np.multiply(c.profiles.velocity, c.cpm, out=self.v_counts)
+            np.multiply(c.lspeed_cmd, c.cpm, out=self.v_counts)
             drives.command_velocity_profile(self.v_counts, self.board_a_counts)
         else:
-            prof = c.profiles
-            torques = self.torque.setpoint_torques(s, prof.position, prof.velocity,
-                                                   prof.acceleration)
+            torques = self.torque.setpoint_torques(s, c.lengths_next, c.lspeed_cmd,
+                                                   c.laccel_cmd)
             assert dev.torque is not None
             dev.torque.write_torques(torques)
         tm[T_OUTPUT] = clock() - t6
@@ -403,7 +427,7 @@ class Controller:
         """Latch the first failed plausibility check of the sense stage (in this order)."""
         c = self.cycle
         if code == sense.SENSE_JUMP:
-            self._fault(f"encoder jump of {c.max_change_m:.3f} m in one cycle")
+            self._fault(f"encoder jump of {c.max_change_m:.3f} m in one cycle", brake=True)
         elif code == sense.SENSE_FORCE:
             self._fault(f"contact-force reading out of range ({c.force_z_n})")
         elif mode != Mode.OFF and ds.any_fault:
@@ -415,32 +439,33 @@ class Controller:
             self._fault("a load-cell reading is not finite")
 
     # -- decide ------------------------------------------------------------------------
-    def _desired_twist(self, mode: Mode, fz: float) -> None:
+    def _target(self, mode: Mode) -> int:
+        """The mode's target into the cycle's ``target``; returns the frame it is a
+        command of (``FRAME_TWIST`` when it is the platform twist itself)."""
         c = self.cycle
         if mode.twist == "home":
             self._home_twist()
-            return
+            return FRAME_TWIST
         if self.auto_twist is not None:  # an automatic procedure drives (e.g. identification)
-            c.xi_des[:] = self.auto_twist
-            return
+            c.target[:] = self.auto_twist
+            return FRAME_TWIST
         ms = self.mode
         if ms.translate_only:
             ms.translate_axis = decide.translation_only(c.axes, ms.translate_axis)
         frame = ms.frame
         if (frame == FRAME_TOOL or frame == FRAME_BASE_ALIGNED) and ms.tool:
-            c.tool_pose[:] = self.crane.tools[ms.tool]
-        c.operator_twist(ms.rate, frame)
-        if mode.force_control:
-            # admittance along platform Z: the operator keeps the other five axes
-            s = self.settings
-            decide.add_admittance(c.xi_des, c.pose_cmd[:3, :3], fz, s.force_setpoint_n,
-                                  s.force_gain_m_s_per_n, s.force_speed_m_s)
+            tool = self.crane.tools[ms.tool]
+            if not np.array_equal(tool, c.tool_pose):
+                c.tool_pose[:] = tool
+                c.frame = -1  # (another tool: the command is in other coordinates)
+        c.operator_command(ms.rate)
+        return frame
 
     def _home_twist(self) -> None:
         """Home mode: a proportional move to home; back to rate control once there."""
         ms = self.mode
         lim = self.lim
-        if decide.home_twist(self.cycle.xi_des, self.cycle.pose_cmd, self.crane.home, ms.rate,
+        if decide.home_twist(self.cycle.target, self.cycle.pose_cmd, self.crane.home, ms.rate,
                              self.settings.home_gain_1_s, lim.platform_speed_m_s,
                              lim.platform_angular_speed_rad_s):
             before = ms.mode
@@ -493,16 +518,21 @@ class Controller:
         c.hold_here()
         self.torque.pose_ref[:] = c.pose_est
 
-    def _output_halt(self) -> None:
+    def _output_halt(self, brake: bool = False) -> None:
         try:
-            self.devices.drives.halt_all()
+            if brake:
+                self.devices.drives.disable()
+            else:
+                self.devices.drives.halt_all()
         except Exception:
             pass
         self.halted = True
 
-    def _fault(self, reason: str) -> None:
+    def _fault(self, reason: str, brake: bool = False) -> None:
+        """Latch a fault and stop all six winches together: a synchronised halt, or
+        with ``brake`` the brakes at once (when a drive's own loop cannot be trusted)."""
         self.mode.fault(reason, self.status.t_s)
-        self._output_halt()
+        self._output_halt(brake)
 
     def _on_mode_change(self, before: Mode) -> None:
         now = self.mode.mode
@@ -513,6 +543,7 @@ class Controller:
         if now.moves and not before.moves:
             # servo on: start from where the platform is, integrators empty, drives enabled
             c.hold_here()
+            c.reset_supervision()
             self.torque.reset()
             self.torque.pose_ref[:] = c.pose_est
             self._disable_at = None
@@ -523,8 +554,9 @@ class Controller:
             self.torque.pose_ref[:] = c.pose_cmd
             d.select_torque_path()
         elif before.path == "torque" and now.path == "setpoint":
-            # back to set-point control from where the platform is
-            c.hold_here()
+            # back to set-point control from where the platform is, moving as it moves
+            # (the set-points then slow it within the limits: no jolt, no slack cable)
+            c.hold_here(self.torque.twist_filtered.copy())
         if self.settings.output == "torque" and now.path == "setpoint":
             d.select_torque_path()
         if now.disables_drives:

@@ -3,9 +3,9 @@
 :class:`Cycle` owns the state (:class:`~robocrane.control.core.state.StatePack`) and
 calls the compiled stages of :mod:`robocrane.control.core` in the order of the flow —
 :meth:`~Cycle.sense`, :meth:`~Cycle.estimate`, :meth:`~Cycle.operator_twist`,
-:meth:`~Cycle.solve_qp`, :meth:`~Cycle.check`, :meth:`~Cycle.shape`,
+:meth:`~Cycle.shape`, :meth:`~Cycle.solve_qp`, :meth:`~Cycle.check`,
 :meth:`~Cycle.output_counts` — plus the persistent objects they use (the QP solver,
-the profile generator, the clearance model). It knows nothing of modes or devices:
+the twist profile, the clearance model). It knows nothing of modes or devices:
 the :class:`~robocrane.control.controller.Controller` reads the devices, decides what
 the mode asks for, and calls these in turn. None of them allocates, raises or does I/O.
 
@@ -23,8 +23,8 @@ from numpy.typing import NDArray
 
 from robocrane._jit import entry_point
 from robocrane.control.clearance import ClearanceModel
-from robocrane.control.core import check, decide, estimate, output, qp, sense
-from robocrane.control.core.shape import WinchProfiles
+from robocrane.control.core import check, decide, estimate, output, qp, sense, supervise
+from robocrane.control.core.shape import TwistProfile
 from robocrane.control.core.state import StatePack
 from robocrane.control.settings import ControllerSettings
 from robocrane.control.solvers import STATUS_OK, GoldfarbIdnaniSolver, QPSolver
@@ -89,6 +89,8 @@ class Cycle:
         v("model.min_plane_distance_m", crane.safety.min_plane_distance_m)
         v("model.platform_speed_m_s", lim.platform_speed_m_s)
         v("model.platform_angular_speed_rad_s", lim.platform_angular_speed_rad_s)
+        if crane.force_sensor is not None:
+            v("model.plate", crane.force_sensor.position_m)
         params = pk.record("settings")["qp"]
         for prm in qp.PARAMS:
             params[prm.name] = prm.value(crane, s)
@@ -108,6 +110,10 @@ class Cycle:
                 ("n_cells", len(cells)), ("has_analog", int(has_analog)),
                 ("stopping_fault_mask", int(STOPPING_FAULTS))):
             sense_settings[name] = value
+        sup = pk.record("settings")["sup"]
+        for name, value in s.supervision.record_values(crane, self.dt).items():
+            sup[name] = value
+        sup["n_cells"] = len(cells)
         v("settings.fk_tol_m", FK_TOL_M)
         v("settings.fk_max_residual_m", s.fk_max_residual_m)
         v("settings.fk_max_iterations", FK_MAX_ITERATIONS)
@@ -134,11 +140,16 @@ class Cycle:
         self.fk_info = v("est.fk_info")
         self.pose_cmd = v("cmd.pose", home)
         self.tool_pose = v("cmd.tool", np.eye(4))
+        self.target = v("cmd.target")
+        self.shaped = v("cmd.shaped")
+        self.taken = v("cmd.taken")
+        self.taken_prev = v("cmd.taken_prev")
         self.xi_des = v("cmd.xi_des")
         self.xi = v("cmd.xi")
         self.xi_prev = v("cmd.xi_prev")
         self.lspeed_cmd = v("cmd.lspeed")
         self.lspeed_prev = v("cmd.lspeed_prev")
+        self.laccel_cmd = v("cmd.laccel")
         self.lengths_next = v("cmd.lengths")
         self.w_mat = v("qp.w_mat")
         self.lengths_cmd = v("qp.lengths")
@@ -167,22 +178,26 @@ class Cycle:
         self._gi = solver if isinstance(solver, GoldfarbIdnaniSolver) else None
         if self._gi is not None:
             v("settings.gi", self._gi.settings)
-        self.profiles = WinchProfiles(
-            crane, self.dt, setpoints=(v("shape.position"), v("shape.velocity"),
-                                       v("shape.acceleration")),
-            targets=(self.lengths_next, v("cmd.lspeed_target")))
+        self.profile = TwistProfile(crane, self.dt, self.target, self.shaped)
+        self.frame = -1
+        """The frame the shaped command is in (−1: none yet: the next cycle re-seeds)."""
         self.clearance = ClearanceModel(crane, payload_half, self.coms[1],
                                         every=s.clearance_every, period_s=self.dt)
-        self.damper_gain = s.qp.damper_gain
+        self.damper_gain = qp.damper_gain(crane, s)
         self.n_clear = 0
         arr = pk.array
         self._estimate_stage = entry_point(estimate.estimate_stage, arr)
-        self._twist_stage = entry_point(decide.twist_stage, arr, 0.0, 0)
+        self._command_stage = entry_point(decide.command_stage, arr, 0.0)
+        self._twist_stage = entry_point(decide.twist_stage, arr, 0)
+        self._taken_stage = entry_point(decide.taken_stage, arr, 0)
         self._qp_stage = entry_point(qp.qp_stage, arr)
         self._prepare_stage = entry_point(qp.prepare_stage, arr)
         self._check_stage = entry_point(check.check_stage, arr, False)
         self._output_stage = entry_point(output.output_stage, arr)
         self._sense_stage = sense.sense_stage  # (takes the devices' arrays: dispatched)
+        self._supervise_stage = supervise.supervise_stage  # (the drives' flags: dispatched)
+        self._reset_supervision = entry_point(supervise.reset_supervision, arr)
+        self._sup = pk.record("sup")
 
     # -- the stages, in order ------------------------------------------------------------
     def sense(self, fault_flags: Any, axes: Any) -> int:
@@ -209,9 +224,47 @@ class Cycle:
         """Forward kinematics of the measured lengths; whether the estimate was accepted."""
         return bool(self._estimate_stage(self.pack.array))
 
-    def operator_twist(self, rate: float, frame: int) -> None:
-        """The operator's axes in the command frame at the commanded pose → ``xi_des``."""
-        self._twist_stage(self.pack.array, rate, frame)
+    def supervise(self, saturated: Any, setpoint: bool, drives_follow: bool) -> int:
+        """The sensors against the model (``saturated``: the drives' torque-at-limit
+        flags; ``setpoint``: the set-point path is active; ``drives_follow``: the drives'
+        own loops follow the set-points); returns the ``SUP_*`` code."""
+        return int(self._supervise_stage(self.pack.array, saturated, setpoint,
+                                         drives_follow))
+
+    def supervision_reason(self, code: int) -> str:
+        """The fault reason of a failed check."""
+        sup = self._sup
+        return supervise.describe(code, int(sup["cable"]), float(sup["value_a"]),
+                                  float(sup["value_b"]))
+
+    def reset_supervision(self) -> None:
+        """Start the checks afresh (servo on)."""
+        self._reset_supervision(self.pack.array)
+
+    def operator_command(self, rate: float) -> None:
+        """The operator's axes scaled by the rate and the speed limits → ``target``
+        (the command in the command frame's coordinates)."""
+        self._command_stage(self.pack.array, rate)
+
+    def shape(self, frame: int) -> int:
+        """``target`` (a command of ``frame``) shaped — jerk-limited, its direction kept —
+        into ``shaped``, and that as the twist at the commanded pose into ``xi_des``;
+        returns the profile's ``PROFILE_*`` code. A frame other than the last cycle's
+        first re-seeds the profile from the twist last taken."""
+        if frame != self.frame:
+            self.reseed(frame)
+        code = self.profile.advance()
+        self._twist_stage(self.pack.array, frame)
+        return code
+
+    def reseed(self, frame: int) -> None:
+        """The profile restarted from the twist last taken, in ``frame``'s coordinates
+        (at rest in that motion's rate)."""
+        c = np.empty(6)
+        decide.twist_in_frame(self.xi_prev, frame, self.pose_cmd, self.tool_pose, c)
+        self.profile.reset(c)
+        self.taken[:] = c
+        self.frame = frame
 
     def solve_qp(self, d_safe: float, cycle_number: int) -> bool:
         """The clearance rows (``d_safe``: the clearance this cycle [m]), then the QP at
@@ -245,8 +298,12 @@ class Cycle:
         return ok
 
     def check(self, qp_ok: bool) -> None:
-        """The exact check of the next commanded pose; it becomes the commanded pose."""
+        """The exact check of the next commanded pose; it becomes the commanded pose and
+        its cable lengths the set-points. The profile goes on from the twist taken."""
         self._check_stage(self.pack.array, qp_ok)
+        self._taken_stage(self.pack.array, self.frame)
+        self.profile.follow(self.taken, self.taken_prev)
+        self.xi_prev[:] = self.xi
 
     @property
     def step_fraction(self) -> float:
@@ -268,24 +325,29 @@ class Cycle:
         """The cycle's status bits (:data:`~robocrane.control.core.qp.STATUS_NAMES`)."""
         return int(self._active[0])
 
-    def shape(self) -> int:
-        """One cycle of the profiles towards the checked pose's cable lengths; returns
-        the generator's ``PROFILE_*`` code."""
-        return self.profiles.advance()
-
     def output_counts(self) -> None:
-        """The profiles' position set-points → ``setpoint_counts``."""
+        """The set-points (the commanded pose's cable lengths) → ``setpoint_counts``."""
         self._output_stage(self.pack.array)
 
     # -- helpers of the controller ---------------------------------------------------------
-    def hold_here(self) -> None:
-        """Start the commanded motion afresh from the estimate (servo on, idle): the
-        commanded pose and the stiffness reference at the estimate, the profiles at rest
-        at the measured lengths, no previous twist."""
+    def hold_here(self, twist: FloatArray | None = None) -> None:
+        """Start the commanded motion afresh from the estimate (servo on, idle, leaving
+        the torque path): the commanded pose at the estimate, moving with ``twist`` (at
+        rest when None), the set-points its cable lengths."""
         self.pose_cmd[:] = self.pose_est
-        self.profiles.reset(self.lengths_meas)
-        self.xi_prev[:] = 0.0
-        self.lspeed_prev[:] = 0.0
+        self.lengths_next[:] = self.crane.cable_lengths(self.pose_est)
+        self.frame = -1  # (the next cycle's shape re-seeds the profile from xi_prev)
+        if twist is None:
+            self.profile.reset()
+            self.xi_prev[:] = 0.0
+            self.xi[:] = 0.0
+        else:
+            self.xi_prev[:] = twist
+            self.xi[:] = twist
+        w = self.crane.structure_matrix(self.pose_est)
+        self.lspeed_prev[:] = -(w.T @ self.xi_prev)
+        self.lspeed_cmd[:] = self.lspeed_prev
+        self.laccel_cmd[:] = 0.0
 
     def load_kernels(self, calls: tuple[tuple[Any, tuple[Any, ...]], ...]) -> None:
         """Load (or compile) the given kernels for the given arguments now: numba loads

@@ -45,6 +45,9 @@ FRAME_TOOL = 2
 FRAME_BASE_ALIGNED = 3
 FRAME_NAMES = ("base", "platform", "tool", "base-aligned")
 """Command frames by code (DESIGN §3, "Command frames")."""
+FRAME_TWIST = 4
+"""Not an operator's frame: a command that is the platform twist in {B} itself (the
+home move, automatic procedures)."""
 
 Path = Literal["idle", "setpoint", "torque"]
 

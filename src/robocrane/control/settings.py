@@ -28,7 +28,12 @@ class QPWeights:
         slack: ρ on the acceleration slacks.
         regularisation: ε on ``‖ξ‖²`` (keeps H positive definite when a weight is 0).
         damper_gain: γ ∈ (0, 1], the fraction of the distance to a limit that one
-            cycle may close.
+            cycle may close; None (the default): ``dt / T_stop`` with ``T_stop`` the
+            platform's time to stop from full speed at its acceleration limits
+            (:attr:`robocrane.crane.MotionLimits.stopping_time_s`), so that a limit
+            approached at full speed slows the platform no harder than those limits
+            allow (a faster damper stops it in a few cycles, and the jolt overshoots
+            the limit on the real crane).
         direction_weight: w⊥ / w∥, the cost of leaving the commanded direction
             relative to slowing down along it.
     """
@@ -37,8 +42,87 @@ class QPWeights:
     smoothness: float = 0.05
     slack: float = 1e4
     regularisation: float = 1e-6
-    damper_gain: float = 0.1
+    damper_gain: float | None = None
     direction_weight: float = 100.0
+
+
+@dataclass(frozen=True)
+class SupervisionSettings:
+    """Thresholds of the sensor-against-model checks (:mod:`robocrane.control.core.
+    supervise`); None: derived from the model, as each says.
+
+    Attributes:
+        slack_n: a load cell below this reads a slack cable (None: half of ``t_min``) [N].
+        slack_expect_n: ...when the model expects at least this (None: twice ``t_min``
+            plus ``slack_n``) [N].
+        slack_s: for this long [s].
+        stuck_counts: a cable's set-point moving this many encoder counts without its
+            encoder counting once is a stuck or slipping roller [counts].
+        divergence_m, divergence_s: a measured cable length this far off its set-point
+            for this long [m, s].
+        disagree_rel, disagree_abs_n, disagree_s: a load cell and the model's tension at
+            the estimate apart by more than ``rel·t + abs`` for this long (None: 5 % of
+            ``t_max``) [-, N, s].
+        payload_tol_kg: the payload the load cells carry may differ from the one the
+            controller was told by this much at servo-on, twice as much while moving
+            (None: a tenth of the rated payload, at least 10 kg) [kg].
+        payload_check_s: when after servo-on the payload is checked [s].
+        payload_s: how long a payload beyond twice the tolerance while moving faults [s].
+        saturation_s: a drive's torque at its limit this long faults [s].
+        oscillation_n: a cable's tension swinging beyond this about its mean (None: 5 %
+            of ``t_max``) for ``oscillation_half_cycles`` half-periods within about
+            ``oscillation_window_s`` is a sustained oscillation [N, -, s].
+    """
+
+    slack_n: float | None = None
+    slack_expect_n: float | None = None
+    slack_s: float = 0.01
+    stuck_counts: float = 12.0
+    divergence_m: float = 0.015
+    divergence_s: float = 0.02
+    disagree_rel: float = 0.25
+    disagree_abs_n: float | None = None
+    disagree_s: float = 0.05
+    payload_tol_kg: float | None = None
+    payload_check_s: float = 0.03
+    payload_s: float = 0.1
+    saturation_s: float = 0.02
+    oscillation_n: float | None = None
+    oscillation_half_cycles: float = 10.0
+    oscillation_window_s: float = 3.0
+
+    def record_values(self, crane: Any, period_s: float) -> dict[str, float | int]:
+        """The supervision settings record's fields (:data:`robocrane.control.core.
+        state.SUPERVISION_SETTINGS`) for ``crane`` at control period ``period_s``."""
+        t_min, t_max = crane.cables.t_min_n, crane.cables.t_max_n
+        slack = 0.5 * t_min if self.slack_n is None else self.slack_n
+        cycles = lambda s: max(1, round(s / period_s))  # noqa: E731
+        rated = crane.payload.max_mass_kg
+        return {
+            "dt_s": period_s,
+            "slack_n": slack,
+            "slack_expect_n": (2.0 * t_min + slack if self.slack_expect_n is None
+                               else self.slack_expect_n),
+            "slack_cycles": cycles(self.slack_s),
+            "stuck_counts": self.stuck_counts,
+            "divergence_m": self.divergence_m,
+            "divergence_cycles": cycles(self.divergence_s),
+            "disagree_rel": self.disagree_rel,
+            "disagree_abs_n": 0.05 * t_max if self.disagree_abs_n is None
+            else self.disagree_abs_n,
+            "disagree_cycles": cycles(self.disagree_s),
+            "payload_tol_kg": (max(0.1 * rated, 10.0) if self.payload_tol_kg is None
+                               else self.payload_tol_kg),
+            "payload_filter_s": 0.01,
+            "payload_check_cycles": cycles(self.payload_check_s),
+            "payload_cycles": cycles(self.payload_s),
+            "saturation_cycles": cycles(self.saturation_s),
+            "oscillation_n": 0.05 * t_max if self.oscillation_n is None
+            else self.oscillation_n,
+            "oscillation_half_cycles": self.oscillation_half_cycles,
+            "oscillation_filter_s": 1.0,
+            "oscillation_window_s": self.oscillation_window_s,
+        }
 
 
 @dataclass(frozen=True)
@@ -66,8 +150,10 @@ class ControllerSettings:
             encoder fault [m].
         force_range_n: a contact-force reading outside ``(−range, range)`` is a
             sensor fault [N].
-        tension_alarm_n: a load-cell or estimated tension beyond the limits by
-            more than this stops motion toward it [N].
+        tension_alarm_n: a load-cell tension above this halts motion that would raise
+            it further (None: ``t_max`` less the model's tension margin; a reading above
+            the rating ``t_max`` trips the supervision) [N].
+        supervision: the sensor-against-model checks' thresholds.
         fk_max_residual_m: forward kinematics residual above this is a fault [m].
         clearance_every: each close body–obstacle pair's distance is recomputed
             about every this many cycles, the pairs spread over the cycles (in
@@ -100,7 +186,8 @@ class ControllerSettings:
     home_gain_1_s: float = 1.0
     encoder_jump_m: float = 0.05
     force_range_n: float = 1.0e5
-    tension_alarm_n: float = 0.0
+    tension_alarm_n: float | None = None
+    supervision: SupervisionSettings = field(default_factory=SupervisionSettings)
     fk_max_residual_m: float = 1e-6
     clearance_every: int = 10
     clearance_m: float = 0.05
@@ -134,7 +221,7 @@ class ControllerSettings:
             if not (isinstance(k, int) and 1 <= k <= 32) or not valid_command(v):
                 raise bad("buttons", f"button {k!r} -> {v!r} is not a valid mapping "
                           f"(buttons 1..32, commands: {describe_commands()})")
-        if not 0.0 < self.qp.damper_gain <= 1.0:
+        if self.qp.damper_gain is not None and not 0.0 < self.qp.damper_gain <= 1.0:
             raise bad("qp.damper_gain", f"must be in (0, 1], got {self.qp.damper_gain}")
         if min(self.qp.tracking) < 0 or self.qp.smoothness < 0 or self.qp.slack <= 0:
             raise bad("qp", "weights must not be negative (slack weight positive)")

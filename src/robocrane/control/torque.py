@@ -12,7 +12,7 @@ smoothed sign (``tanh(ω/ω_ε)``) so that the Coulomb term does not chatter at 
 (:func:`compensation_torques`).
 
 * **Torque output** (``output = "torque"`` in the set-point modes): Tcomp at the
-  commanded pose plus a cable-space PD (and optional integral) on the profiles'
+  commanded pose plus a cable-space PD (and optional integral) on the
   set-points, and with load cells a PI on the measured tensions
   (:meth:`TorquePaths.setpoint_torques`).
 * **Stiffness mode**: a Cartesian spring-damper about a reference pose that the
@@ -50,6 +50,9 @@ TENSION_KI_1_S = 20.0
 """Integral gain of the load-cell tension loop [1/s]."""
 TENSION_INT_LIMIT_N = 500.0
 """Anti-windup bound of the tension loop's integrator [N]."""
+TWIST_FILTER_S = 0.02
+"""Time constant of the stiffness mode's filtered twist estimate [s] (the measured
+cable speeds are finite differences of encoder counts: 1 count per cycle is 23 mm/s)."""
 
 
 @njit(cache=True)
@@ -108,6 +111,10 @@ class TorquePaths:
         self.tau_int = np.zeros(6)
         self.t_int = np.zeros(6)
         self.twist_est = np.zeros(6)
+        self.twist_filtered = np.zeros(6)
+        """The twist estimate low-passed over :data:`TWIST_FILTER_S` (the hand-over to
+        set-point control starts from it)."""
+        self._alpha = cycle.dt / (TWIST_FILTER_S + cycle.dt)
         self.pose_ref = np.array(crane.home)
         self._zero6 = np.zeros(6)
         self._tension_qp: DaqpSolver | None = None
@@ -134,9 +141,10 @@ class TorquePaths:
         )
 
     def reset(self) -> None:
-        """Servo on: the integrators empty, the reference at the commanded pose."""
+        """Servo on: the integrators empty, the reference at the commanded pose, at rest."""
         self.tau_int[:] = 0.0
         self.t_int[:] = 0.0
+        self.twist_filtered[:] = 0.0
         self.pose_ref[:] = self.c.pose_cmd
 
     # -- the set-point modes' torque output --------------------------------------------
@@ -204,6 +212,7 @@ class TorquePaths:
             self.twist_est[:] = np.linalg.solve(c.w_mat.T, -c.lspeed_meas)
         except np.linalg.LinAlgError:
             self.twist_est[:] = 0.0
+        self.twist_filtered += self._alpha * (self.twist_est - self.twist_filtered)
         e_p = self.pose_ref[:3, 3] - c.pose_est[:3, 3]
         e_r = log_so3(self.pose_ref[:3, :3] @ c.pose_est[:3, :3].T)
         m = cr.total_mass(self.payload_mass)

@@ -5,8 +5,9 @@ The QP keeps the *linearised* tensions, plane distances and clearances within th
 limits; :func:`check_step` integrates its step and checks the exact tensions and
 plane distances at the new pose, halving the step until they are within limits, so
 an infeasible pose is never commanded. :func:`finish_into` then makes the checked pose
-the commanded one and computes what the shape stage drives to: its cable lengths
-and the commanded cable speeds.
+the commanded one and computes the set-points from it: its cable lengths (what the
+drives are sent: the verified pose, nothing else), the commanded cable speeds and
+their rate.
 """
 
 from __future__ import annotations
@@ -20,9 +21,6 @@ from robocrane.control.views import view2d
 
 CHECK_WORKSPACE = 120
 """float64 entries of :func:`check_step`'s workspace."""
-SNAP_M_S = 1e-9
-"""Commanded cable speeds below this are handed to the profiles as zero (ruckig's phase
-synchronisation rejects some motions of ~1e-15 m/s) [m/s]."""
 
 
 @kernel(error_model="python")
@@ -106,13 +104,14 @@ def tension_margin(tensions, t_min, t_max):  # pragma: no cover - compiled
 @kernel(error_model="python")
 def finish_into(model, settings, cmd, q, chk, ws, qp_ok):  # pragma: no cover - compiled
     """After the QP, in one call: the exact check of ``cmd.pose ⊕ cmd.xi·dt``
-    (:func:`check_step`), the checked pose as the commanded one, the commanded cable
-    speeds, the smallest tension margin, and the target of the shape stage.
+    (:func:`check_step`), the checked pose as the commanded one, the set-points, and the
+    smallest tension margin.
 
     ``cmd.xi`` is scaled in place by the accepted fraction; ``cmd.lengths`` becomes the
-    checked pose's cable lengths and ``cmd.lspeed_target`` the commanded cable speeds
-    (those below :data:`SNAP_M_S` as zero). ``chk`` receives the fraction, the smallest
-    margin [N] and its cable (both only when the fraction is positive), and the status
+    checked pose's cable lengths (the set-points), ``cmd.lspeed`` the commanded cable
+    speeds and ``cmd.laccel`` their change over the cycle. ``chk`` receives the
+    fraction, the smallest margin [N] and its cable (both only when the fraction is
+    positive), and the status
     bits: the QP's ``q.active`` (when ``qp_ok``) plus ``exact-check`` when the step was
     shortened. The commanded cable speeds are ``−Wᵀξ`` with the QP's W (at the pose the
     step started from), as the QP's speed and acceleration rows saw them.
@@ -125,6 +124,7 @@ def finish_into(model, settings, cmd, q, chk, ws, qp_ok):  # pragma: no cover - 
     pose = cmd.pose
     for i in range(4):
         for j in range(4):
+            cmd.start[i, j] = pose[i, j]
             pose[i, j] = chk.pose[i, j]
     for i in range(6):
         cmd.xi[i] *= frac
@@ -132,9 +132,9 @@ def finish_into(model, settings, cmd, q, chk, ws, qp_ok):  # pragma: no cover - 
         s = 0.0
         for j in range(6):
             s += q.w_mat[j, i] * cmd.xi[j]
+        cmd.laccel[i] = (-s - cmd.lspeed_prev[i]) / dt
         cmd.lspeed[i] = -s
         cmd.lspeed_prev[i] = -s
-        cmd.xi_prev[i] = cmd.xi[i]
     chk.fraction = frac
     if frac > 0.0:
         m, k = tension_margin(chk.tensions, model.t_min_n, model.t_max_n)
@@ -150,8 +150,6 @@ def finish_into(model, settings, cmd, q, chk, ws, qp_ok):  # pragma: no cover - 
         lz = a[i, 2] - (pose[2, 3] + pose[2, 0] * b[i, 0] + pose[2, 1] * b[i, 1]
                         + pose[2, 2] * b[i, 2])
         cmd.lengths[i] = math.sqrt(lx * lx + ly * ly + lz * lz)
-        v = cmd.lspeed[i]
-        cmd.lspeed_target[i] = 0.0 if abs(v) < SNAP_M_S else v
     bits = q.active if qp_ok else 0
     if frac < 1.0:
         bits |= 1 << BIT_EXACT_CHECK

@@ -15,6 +15,13 @@ limits, then expressed as the twist ``ξ = (v, ω)`` of the platform origin in
 * ``base-aligned`` (base axes through the tool point): ``ω = ω_B``,
   ``v = u̇_B − ω × (R·x)``.
 
+The command ``(u̇, ω)`` of a frame is what the shape stage makes jerk-limited
+(:func:`frame_command`, then shaped, then :func:`frame_twist` at the current pose): so
+a rotation about a tool point stays a rotation about that point while it builds up
+and dies away. Modes whose target is a platform twist itself (the home move, an
+automatic procedure) use ``FRAME_TWIST``. :func:`twist_in_frame` is the inverse
+(the twist taken, back into the frame's coordinates).
+
 The readable reference is :func:`robocrane.poses.compose_increment` (the frames'
 composition rules on poses), which the tests hold :func:`operator_twist` against.
 """
@@ -25,7 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from robocrane._jit import kernel
-from robocrane.control.modes import FRAME_BASE, FRAME_PLATFORM, FRAME_TOOL
+from robocrane.control.modes import FRAME_BASE, FRAME_PLATFORM, FRAME_TOOL, FRAME_TWIST
 from robocrane.poses import log_so3
 
 FloatArray = NDArray[np.float64]
@@ -42,24 +49,24 @@ def _tool_rot_dot(pose, tool, i, x0, x1, x2):  # pragma: no cover - compiled
 
 
 @kernel(error_model="python")
-def operator_twist(axes, rate, v_max, w_max, frame, pose, tool, out):  # pragma: no cover
-    """Fill ``out (6,)`` with the base-frame twist for operator ``axes`` (module docstring).
+def frame_command(axes, rate, v_max, w_max, out):  # pragma: no cover - compiled
+    """The operator's ``axes`` (each clipped to [−1, 1]) scaled by the rate and the speed
+    limits: the command ``(u̇, ω)`` in the command frame's coordinates [m/s, rad/s]."""
+    for i in range(3):
+        out[i] = min(1.0, max(-1.0, axes[i])) * rate * v_max
+        out[3 + i] = min(1.0, max(-1.0, axes[3 + i])) * rate * w_max
 
-    Args:
-        axes: (6,) normalised input, each in [−1, 1] (clipped here).
-        rate: throttle cp in [0, 1].
-        v_max, w_max: full-scale linear [m/s] and angular [rad/s] speeds.
-        frame: one of the ``FRAME_*`` codes.
-        pose: (4, 4) current commanded pose T_BP.
-        tool: (4, 4) tool frame X = T_PX (ignored for base/platform).
-    """
-    # (scalars, not arrays: the cycle's kernels allocate nothing)
-    ud0 = min(1.0, max(-1.0, axes[0])) * rate * v_max
-    ud1 = min(1.0, max(-1.0, axes[1])) * rate * v_max
-    ud2 = min(1.0, max(-1.0, axes[2])) * rate * v_max
-    wd0 = min(1.0, max(-1.0, axes[3])) * rate * w_max
-    wd1 = min(1.0, max(-1.0, axes[4])) * rate * w_max
-    wd2 = min(1.0, max(-1.0, axes[5])) * rate * w_max
+
+@kernel(error_model="python")
+def frame_twist(c, frame, pose, tool, out):  # pragma: no cover - compiled
+    """The base-frame twist ``out (6,)`` that realises the command ``c = (u̇, ω)`` of the
+    command ``frame`` at ``pose`` (module docstring; ``FRAME_TWIST``: ``c`` is the twist
+    itself). ``out`` may be ``c``."""
+    ud0, ud1, ud2, wd0, wd1, wd2 = c[0], c[1], c[2], c[3], c[4], c[5]
+    if frame == FRAME_TWIST:
+        for i in range(6):
+            out[i] = c[i]
+        return
     if frame == FRAME_BASE:
         px = pose[0, 3]
         py = pose[1, 3]
@@ -98,14 +105,103 @@ def operator_twist(axes, rate, v_max, w_max, frame, pose, tool, out):  # pragma:
     out[2] = vq2 - (w0 * rx1 - w1 * rx0)
 
 
+@kernel(error_model="python", inline="always")
+def _tool_rot_t_dot(pose, tool, j, x0, x1, x2):  # pragma: no cover - compiled
+    """Column ``j`` of ``R_BX = R·R_X`` dotted with ``x`` (``(R_BXᵀ x)_j``)."""
+    acc = 0.0
+    for i in range(3):
+        r = pose[i, 0] * tool[0, j] + pose[i, 1] * tool[1, j] + pose[i, 2] * tool[2, j]
+        acc += r * (x0 if i == 0 else (x1 if i == 1 else x2))
+    return acc
+
+
 @kernel(error_model="python")
-def twist_stage(state, rate, frame):  # pragma: no cover - compiled
-    """:func:`operator_twist` of the measured axes at the commanded pose into
-    ``cmd.xi_des``."""
+def twist_in_frame(xi, frame, pose, tool, out):  # pragma: no cover - compiled
+    """The command ``out = (u̇, ω)`` of ``frame`` whose twist (:func:`frame_twist`) is
+    ``xi``: its inverse. ``out`` may be ``xi``."""
+    v0, v1, v2, w0, w1, w2 = xi[0], xi[1], xi[2], xi[3], xi[4], xi[5]
+    if frame == FRAME_TWIST:
+        for i in range(6):
+            out[i] = xi[i]
+        return
+    if frame == FRAME_BASE:  # v = u̇ + ω × p
+        px = pose[0, 3]
+        py = pose[1, 3]
+        pz = pose[2, 3]
+        out[0] = v0 - (w1 * pz - w2 * py)
+        out[1] = v1 - (w2 * px - w0 * pz)
+        out[2] = v2 - (w0 * py - w1 * px)
+        out[3] = w0
+        out[4] = w1
+        out[5] = w2
+        return
+    if frame == FRAME_PLATFORM:  # v = R u̇, ω = R ω_P
+        for j in range(3):
+            a = pose[0, j] * v0 + pose[1, j] * v1 + pose[2, j] * v2
+            b = pose[0, j] * w0 + pose[1, j] * w1 + pose[2, j] * w2
+            out[j] = a
+            out[3 + j] = b
+        return
+    rx0 = pose[0, 0] * tool[0, 3] + pose[0, 1] * tool[1, 3] + pose[0, 2] * tool[2, 3]
+    rx1 = pose[1, 0] * tool[0, 3] + pose[1, 1] * tool[1, 3] + pose[1, 2] * tool[2, 3]
+    rx2 = pose[2, 0] * tool[0, 3] + pose[2, 1] * tool[1, 3] + pose[2, 2] * tool[2, 3]
+    # the tool point's velocity v_q = v + ω × (R x)
+    q0 = v0 + (w1 * rx2 - w2 * rx1)
+    q1 = v1 + (w2 * rx0 - w0 * rx2)
+    q2 = v2 + (w0 * rx1 - w1 * rx0)
+    if frame == FRAME_TOOL:
+        a0 = _tool_rot_t_dot(pose, tool, 0, q0, q1, q2)
+        a1 = _tool_rot_t_dot(pose, tool, 1, q0, q1, q2)
+        a2 = _tool_rot_t_dot(pose, tool, 2, q0, q1, q2)
+        b0 = _tool_rot_t_dot(pose, tool, 0, w0, w1, w2)
+        b1 = _tool_rot_t_dot(pose, tool, 1, w0, w1, w2)
+        b2 = _tool_rot_t_dot(pose, tool, 2, w0, w1, w2)
+        out[0], out[1], out[2], out[3], out[4], out[5] = a0, a1, a2, b0, b1, b2
+        return
+    out[0], out[1], out[2], out[3], out[4], out[5] = q0, q1, q2, w0, w1, w2
+
+
+@kernel(error_model="python")
+def operator_twist(axes, rate, v_max, w_max, frame, pose, tool, out):  # pragma: no cover
+    """Fill ``out (6,)`` with the base-frame twist for operator ``axes`` (module docstring):
+    :func:`frame_command`, then :func:`frame_twist`.
+
+    Args:
+        axes: (6,) normalised input, each in [−1, 1] (clipped here).
+        rate: throttle cp in [0, 1].
+        v_max, w_max: full-scale linear [m/s] and angular [rad/s] speeds.
+        frame: one of the ``FRAME_*`` codes.
+        pose: (4, 4) current commanded pose T_BP.
+        tool: (4, 4) tool frame X = T_PX (ignored for base/platform).
+    """
+    frame_command(axes, rate, v_max, w_max, out)
+    frame_twist(out, frame, pose, tool, out)
+
+
+@kernel(error_model="python")
+def command_stage(state, rate):  # pragma: no cover - compiled
+    """:func:`frame_command` of the measured axes into ``cmd.target``."""
     s = state[0]
-    operator_twist(s.meas.axes, rate, s.model.platform_speed_m_s,
-                   s.model.platform_angular_speed_rad_s, frame, s.cmd.pose, s.cmd.tool,
-                   s.cmd.xi_des)
+    frame_command(s.meas.axes, rate, s.model.platform_speed_m_s,
+                  s.model.platform_angular_speed_rad_s, s.cmd.target)
+
+
+@kernel(error_model="python")
+def twist_stage(state, frame):  # pragma: no cover - compiled
+    """:func:`frame_twist` of the shaped command ``cmd.shaped`` at the commanded pose
+    into ``cmd.xi_des`` (what the QP tracks)."""
+    s = state[0]
+    frame_twist(s.cmd.shaped, frame, s.cmd.pose, s.cmd.tool, s.cmd.xi_des)
+
+
+@kernel(error_model="python")
+def taken_stage(state, frame):  # pragma: no cover - compiled
+    """The twist taken this cycle (``cmd.xi``) as a command of ``frame`` at the pose it
+    started from, into ``cmd.taken`` (the previous one into ``cmd.taken_prev``)."""
+    s = state[0]
+    for i in range(6):
+        s.cmd.taken_prev[i] = s.cmd.taken[i]
+    twist_in_frame(s.cmd.xi, frame, s.cmd.start, s.cmd.tool, s.cmd.taken)
 
 
 def add_admittance(xi_des: FloatArray, rot: FloatArray, force_z_n: float, setpoint_n: float,
@@ -155,4 +251,5 @@ def translation_only(axes: FloatArray, axis: int, threshold: float = 0.05) -> in
     return axis
 
 
-__all__ = ["add_admittance", "home_twist", "operator_twist", "translation_only", "twist_stage"]
+__all__ = ["add_admittance", "frame_command", "frame_twist", "home_twist", "operator_twist",
+           "translation_only", "twist_in_frame"]

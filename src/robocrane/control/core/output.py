@@ -1,8 +1,10 @@
 """Output: cable-length set-points → the drives' raw counter values (DESIGN §4, step 7).
 
-Position output sends these counts to the drives' trapezoid-profile position mode;
-velocity output scales the set-point speeds by ``counts_per_m`` (in the controller);
-the torque path is :mod:`robocrane.control.torque`.
+The set-points are the cable lengths of the verified commanded pose (``cmd.lengths``,
+:mod:`robocrane.control.core.check`). Position output sends these counts to the
+drives' trapezoid-profile position mode; velocity output scales the commanded cable
+speeds by ``counts_per_m`` (in the controller); the torque path is
+:mod:`robocrane.control.torque`.
 """
 
 from __future__ import annotations
@@ -23,7 +25,8 @@ def setpoint_counts(lengths, home_lengths, cpm, bits, out):  # pragma: no cover 
 
 @kernel(error_model="python")
 def output_stage(state):  # pragma: no cover - compiled
-    """The shape stage's position set-points → raw counts into ``out.counts``."""
+    """The set-points (the commanded pose's cable lengths) → raw counts into
+    ``out.counts``."""
     s = state[0]
-    setpoint_counts(s.shape.position, s.model.home_lengths, s.model.counts_per_m,
+    setpoint_counts(s.cmd.lengths, s.model.home_lengths, s.model.counts_per_m,
                     s.model.counter_bits, s.out.counts)

@@ -88,6 +88,15 @@ class QPParam:
     value: Callable[[Any, Any], float]
 
 
+def damper_gain(crane: Any, settings: Any) -> float:
+    """γ: the settings' ``qp.damper_gain``, or ``dt / T_stop`` by default (the platform's
+    time to stop from full speed at its acceleration limits)."""
+    g = settings.qp.damper_gain
+    if g is not None:
+        return float(g)
+    return min(1.0, settings.period_s / crane.limits.stopping_time_s)
+
+
 #: every parameter of the QP, objective and blocks alike (one field each in QP_PARAMS)
 PARAMS: tuple[QPParam, ...] = (
     QPParam("dt_s", "control period dt [s]", lambda c, s: s.period_s),
@@ -95,11 +104,15 @@ PARAMS: tuple[QPParam, ...] = (
     QPParam("slack", "ρ on the acceleration slacks", lambda c, s: s.qp.slack),
     QPParam("regularisation", "ε on ‖ξ‖²", lambda c, s: s.qp.regularisation),
     QPParam("direction_weight", "w⊥ / w∥", lambda c, s: s.qp.direction_weight),
-    QPParam("damper_gain", "γ of the velocity dampers", lambda c, s: s.qp.damper_gain),
+    QPParam("damper_gain", "γ of the velocity dampers (by default dt over the platform's "
+            "stopping time)", lambda c, s: damper_gain(c, s)),
     QPParam("t_lo_n", "lowest tension the QP keeps: t_min + margin [N]",
             lambda c, s: c.cables.t_min_n + c.safety.tension_margin_n),
     QPParam("t_hi_n", "highest tension the QP keeps: t_max − margin [N]",
             lambda c, s: c.cables.t_max_n - c.safety.tension_margin_n),
+    QPParam("t_alarm_n", "a load cell above this halts motion that would raise it [N]",
+            lambda c, s: (c.cables.t_max_n - c.safety.tension_margin_n
+                          if s.tension_alarm_n is None else s.tension_alarm_n)),
     QPParam("cable_speed_m_s", "cable speed limit [m/s]", lambda c, s: c.limits.cable_speed_m_s),
     QPParam("cable_accel_m_s2", "cable acceleration limit [m/s²]",
             lambda c, s: c.limits.cable_accel_m_s2),
@@ -331,7 +344,8 @@ def prepare(model, settings, meas, cmd, q, ws):  # pragma: no cover - compiled
     """Everything the QP needs at the commanded pose, then :func:`fill_qp`: W, the
     static tensions and their Jacobian, the plane rows, and the tension estimates the
     limits act on (the nearer of statics and load cell to each limit when
-    ``q.use_cells``). Returns the :func:`tension_state` status."""
+    ``q.use_cells``; a load cell counts against the upper limit from the alarm level
+    ``t_alarm_n`` on). Returns the :func:`tension_state` status."""
     state = tension_state(cmd.pose, model.base_points, model.platform_points, model.gravity,
                           model.masses, model.coms, model.extra, q.w_mat, q.lengths,
                           q.tensions, q.j_t, ws.statics)
@@ -342,7 +356,8 @@ def prepare(model, settings, meas, cmd, q, ws):  # pragma: no cover - compiled
     for i in range(6):
         if q.use_cells != 0:
             q.t_lo_est[i] = min(q.tensions[i], meas.t_meas[i])
-            q.t_hi_est[i] = max(q.tensions[i], meas.t_meas[i])
+            q.t_hi_est[i] = max(q.tensions[i], meas.t_meas[i] + settings.qp.t_hi_n
+                                - settings.qp.t_alarm_n)
         else:
             q.t_lo_est[i] = q.tensions[i]
             q.t_hi_est[i] = q.tensions[i]

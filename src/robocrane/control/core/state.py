@@ -15,11 +15,11 @@ The records, in the order of the cycle:
   clearance, set per cycle by mode);
 * ``meas`` — what sense made of the devices' readings;
 * ``est`` — the pose estimate;
-* ``cmd`` — the commanded motion: the commanded pose, the desired and chosen
-  twists, the commanded cable speeds and the shape stage's targets;
+* ``cmd`` — the commanded motion: the commanded pose, the target, shaped and taken
+  twists, and the set-points (the commanded pose's cable lengths, speeds and their
+  rates);
 * ``qp`` — the QP's inputs at the commanded pose and its arrays;
 * ``check`` — the exact check's result;
-* ``shape`` — the profile generator's set-points;
 * ``out`` — the counts sent to the drives;
 * ``ws`` — scratch space of the kernels.
 """
@@ -35,6 +35,7 @@ from robocrane._kernels import FK_WORKSPACE
 from robocrane.control.core.check import CHECK_WORKSPACE
 from robocrane.control.core.qp import MAX_CLEARANCE_ROWS, N_ROWS, N_VARS, QP_PARAMS
 from robocrane.control.core.statics import STATICS_WORKSPACE
+from robocrane.control.core.supervise import SUPERVISION_WORKSPACE
 from robocrane.control.dualqp import SETTINGS as GI_SETTINGS
 from robocrane.control.dualqp import workspace_sizes
 
@@ -67,6 +68,7 @@ MODEL = record(
     ("min_plane_distance_m", F8),
     ("platform_speed_m_s", F8),
     ("platform_angular_speed_rad_s", F8),
+    ("plate", F8, (3,)),                  # the force-sensor plate's centre in {P} [m]
 )
 """The crane model's constants the kernels need."""
 
@@ -86,10 +88,35 @@ SENSE_SETTINGS = record(
 )
 """The sense stage's settings."""
 
+SUPERVISION_SETTINGS = record(
+    ("dt_s", F8),
+    ("n_cells", I8),                      # load cells read (0 or 6)
+    ("slack_n", F8),                      # a load cell below this is slack...
+    ("slack_expect_n", F8),               # ...when the model expects at least this
+    ("slack_cycles", I8),
+    ("stuck_counts", F8),                 # commanded counts without a count: stuck encoder
+    ("divergence_m", F8),                 # measured length this far off its set-point
+    ("divergence_cycles", I8),
+    ("disagree_rel", F8),                 # load cell and model apart by rel·t + abs
+    ("disagree_abs_n", F8),
+    ("disagree_cycles", I8),
+    ("payload_tol_kg", F8),
+    ("payload_filter_s", F8),
+    ("payload_check_cycles", I8),         # the servo-on check, this many cycles in
+    ("payload_cycles", I8),               # while moving: beyond twice the tolerance this long
+    ("saturation_cycles", I8),
+    ("oscillation_n", F8),                # a tension swing beyond this counts...
+    ("oscillation_half_cycles", F8),      # ...this many half-periods within the window
+    ("oscillation_filter_s", F8),
+    ("oscillation_window_s", F8),
+)
+"""The supervision's thresholds (:mod:`robocrane.control.core.supervise`)."""
+
 SETTINGS = record(
     ("qp", QP_PARAMS),                    # the QP's parameters, by name (core.qp.PARAMS)
     ("weights", F8, (6,)),                # the QP's tracking weights per twist axis
     ("sense", SENSE_SETTINGS),
+    ("sup", SUPERVISION_SETTINGS),
     ("fk_tol_m", F8),
     ("fk_max_residual_m", F8),
     ("fk_max_iterations", I8),
@@ -125,14 +152,19 @@ ESTIMATE = record(
 
 COMMAND = record(
     ("pose", F8, (4, 4)),                 # the verified commanded pose
+    ("start", F8, (4, 4)),                # the commanded pose this cycle's step started at
     ("tool", F8, (4, 4)),                 # the tool frame X = T_PX of the command frame
-    ("xi_des", F8, (6,)),                 # the desired twist (operator, force, home)
+    ("target", F8, (6,)),                 # what the mode asks for: (u̇, ω) in its frame
+    ("shaped", F8, (6,)),                 # it jerk-limited (the shape stage)
+    ("taken", F8, (6,)),                  # the twist taken, back in the frame's coordinates
+    ("taken_prev", F8, (6,)),
+    ("xi_des", F8, (6,)),                 # the shaped command as a twist: the QP tracks it
     ("xi", F8, (6,)),                     # the twist taken this cycle
     ("xi_prev", F8, (6,)),
-    ("lspeed", F8, (6,)),                 # commanded cable speeds [m/s]
+    ("lengths", F8, (6,)),                # set-points: the commanded pose's cable lengths
+    ("lspeed", F8, (6,)),                 # commanded cable speeds −Wᵀξ [m/s]
     ("lspeed_prev", F8, (6,)),
-    ("lspeed_target", F8, (6,)),          # the shape stage's target speeds (snapped)
-    ("lengths", F8, (6,)),                # the shape stage's target: IK of the pose
+    ("laccel", F8, (6,)),                 # their rate [m/s²]
 )
 """The commanded motion."""
 
@@ -171,12 +203,28 @@ CHECK = record(
 )
 """The exact check's result."""
 
-SHAPE = record(
-    ("position", F8, (6,)),               # cable-length set-points [m]
-    ("velocity", F8, (6,)),
-    ("acceleration", F8, (6,)),
+SUPERVISION = record(
+    ("cycles", I8),                       # since servo-on
+    ("prev_counts", I8, (6,)),
+    ("prev_setpoint", F8, (6,)),
+    ("stuck_acc", F8, (6,)),              # counts commanded since the last count
+    ("div_n", I8, (6,)),
+    ("sat_n", I8, (6,)),
+    ("slack_n", I8, (6,)),
+    ("disagree_n", I8, (6,)),
+    ("payload_lp", F8),                   # the payload the load cells carry, filtered [kg]
+    ("payload_n", I8),
+    ("osc_mean", F8, (6,)),
+    ("osc_peak", F8, (6,)),
+    ("osc_sign", I8, (6,)),
+    ("osc_count", F8, (6,)),
+    ("t_model", F8, (6,)),                # the statics at the estimate [N]
+    ("w", F8, (6, 6)),                    # W at the estimate
+    ("cable", I8),                        # the failed check's cable and values
+    ("value_a", F8),
+    ("value_b", F8),
 )
-"""The profile generator's set-points."""
+"""The supervision's state."""
 
 OUTPUT = record(
     ("counts", I8, (6,)),                 # raw counter values of the position set-points
@@ -188,12 +236,13 @@ WORKSPACE = record(
     ("check", F8, (CHECK_WORKSPACE,)),
     ("gi", F8, (GI_FLOATS,)),
     ("gi_int", I8, (GI_INTS,)),
+    ("sup", F8, (SUPERVISION_WORKSPACE,)),
 )
 """Scratch space of the kernels."""
 
 STATE = record(
     ("model", MODEL), ("settings", SETTINGS), ("meas", MEAS), ("est", ESTIMATE),
-    ("cmd", COMMAND), ("qp", QP), ("check", CHECK), ("shape", SHAPE), ("out", OUTPUT),
+    ("cmd", COMMAND), ("qp", QP), ("check", CHECK), ("sup", SUPERVISION), ("out", OUTPUT),
     ("ws", WORKSPACE),
 )
 """The whole state."""
