@@ -6,7 +6,7 @@ Conventions (frames, units, signs) are in the README's "Conventions" section.
 
 from typing import TYPE_CHECKING
 
-import robocrane._numba_cache  # noqa: F401  (first: drops kernels cached against old sources)
+import robocrane._numba_cache  # noqa: F401  (first: keys numba's cache by a stamp of the sources)
 from robocrane.crane import Crane, StewartJoystick
 from robocrane.errors import (
     ConfigError,

@@ -24,9 +24,9 @@ pose :data:`~robocrane.studies._kernel.FALLBACK`; the caller re-evaluates
 those poses with the general kernel. Outputs and status bits are those of
 :mod:`robocrane.studies._kernel`.
 
-Numba's on-disk cache notices edits to this file only: after changing a helper
-imported from ``_kernel.py`` or ``_trig.py``, delete ``studies/__pycache__``
-(a fresh checkout, as in CI, has no cache).
+The kernels inline helpers of ``_kernel.py`` and ``_trig.py``; numba's on-disk
+cache is keyed by a stamp of all of them (:mod:`robocrane._numba_cache`), so an
+edit of either is seen without clearing anything.
 """
 
 from __future__ import annotations

@@ -34,6 +34,7 @@ EXTENSIONS: tuple[str, ...] = (
     "robocrane.apps.cli.sim",
     "robocrane.apps.cli.devices",
     "robocrane.apps.cli.control",
+    "robocrane.apps.cli.cache",
 )
 
 
