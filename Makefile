@@ -14,6 +14,7 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[canopen,dask,dev]'
+	$(VENV)/bin/robocrane cache warm
 	touch $(STAMP)
 
 setup: $(STAMP)

@@ -272,8 +272,15 @@ def _version() -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run a verb; ``argv`` None means the process's own arguments, i.e. ``main`` runs as
+    the ``robocrane`` command, which then also says when it first compiles kernels
+    (:mod:`robocrane.apps.compile_notice`; not when called with arguments from Python)."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    if argv is None:
+        from robocrane.apps.compile_notice import announce_first_compile
+
+        announce_first_compile()
     try:
         return int(args.func(args))
     except RobocraneError as exc:

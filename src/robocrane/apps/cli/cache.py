@@ -1,9 +1,10 @@
-"""``robocrane cache info|clean``: numba's cache of robocrane's kernels.
+"""``robocrane cache info|clean|warm``: numba's cache of robocrane's kernels.
 
 * ``info``: the stamp directory this environment uses, what its stamp covers, and the
   directories of other stamps (never read; see :mod:`robocrane._numba_cache`);
 * ``clean``: remove those other directories (and numba files left in the package's
-  ``__pycache__`` by older versions) — only the current stamp's directory stays.
+  ``__pycache__`` by older versions) — only the current stamp's directory stays;
+* ``warm``: compile what the main jobs use (:mod:`robocrane.apps.warm`).
 
 Each takes ``--json`` (one JSON object on stdout).
 """
@@ -11,6 +12,7 @@ Each takes ``--json`` (one JSON object on stdout).
 from __future__ import annotations
 
 import argparse
+import io
 import json
 from typing import Any
 
@@ -57,6 +59,17 @@ def _cmd_clean(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_warm(args: argparse.Namespace) -> int:
+    from robocrane.apps.warm import warm
+
+    if args.json:
+        data = warm(io.StringIO())
+        print(json.dumps(data))
+    else:
+        warm()
+    return 0
+
+
 def register(subparsers: Any) -> None:
     """Add the ``cache`` verb and its sub-commands to the main parser."""
     sp = subparsers.add_parser("cache", help="numba's cache of robocrane's compiled kernels",
@@ -64,7 +77,8 @@ def register(subparsers: Any) -> None:
     sub = sp.add_subparsers(dest="cache_command", required=True, parser_class=type(sp))
     for name, func, help_ in (
             ("info", _cmd_info, "where the compiled kernels are cached and what the stamp covers"),
-            ("clean", _cmd_clean, "remove the cache directories of other stamps")):
+            ("clean", _cmd_clean, "remove the cache directories of other stamps"),
+            ("warm", _cmd_warm, "compile what the main jobs use (about a minute, once)")):
         p = sub.add_parser(name, help=help_, description=help_)
         p.set_defaults(func=func)
         p.add_argument("--json", action="store_true", help="print one JSON object")
