@@ -276,20 +276,3 @@ def test_boundary_cells_lie_between_feasible_and_infeasible() -> None:
     assert pts.shape[1] == 3 and len(pts) == res.summary["cases"][0]["boundary_cells"] > 0
     assert np.all((pts >= [-2.0, -2.0, 0.5]) & (pts <= [2.0, 2.2, 6.0]))
 
-
-def test_progress_bar_draws_only_when_enabled() -> None:
-    import io
-
-    from robocrane.studies.progress import Progress
-
-    s = io.StringIO()
-    bar = Progress(100, enabled=True, stream=s)
-    bar.update(50)
-    bar.update(50)
-    bar.close()
-    assert "100%" in s.getvalue() and s.getvalue().endswith("\n")
-    quiet = io.StringIO()
-    bar = Progress(100, stream=quiet)  # a StringIO is not a terminal
-    bar.update(100)
-    bar.close()
-    assert quiet.getvalue() == ""

@@ -18,9 +18,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from robocrane.progress import Progress
 from robocrane.studies.engines import Engine, LocalEngine, split, task_size
 from robocrane.studies.grid import UNITS
-from robocrane.studies.progress import Progress
 from robocrane.studies.spec import OBJECTIVES, Study
 
 

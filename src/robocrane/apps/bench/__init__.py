@@ -7,7 +7,8 @@ same inputs (machines here are shared and noisy: compare ratios and medians).
 ``ratio`` is baseline / ours (> 1 means faster than the baseline).
 
 Suites: one module each in this package, with a ``run(quick: bool) -> list[dict]``
-function (:data:`SUITES`).
+function (:data:`SUITES`). A bar over the suites shows on stderr while they run (only
+on a terminal, never with ``--json``).
 """
 
 from __future__ import annotations
@@ -15,9 +16,10 @@ from __future__ import annotations
 import importlib
 import json
 import math
+import sys
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, TextIO
 
 import numpy as np
 
@@ -85,27 +87,41 @@ def format_rows(rows: list[Row]) -> str:
 
 
 def run_benchmarks(suites: list[str], *, quick: bool = False, json_output: bool = False,
-                   model: str = "nist-large") -> int:
-    """Run the named suites (all when empty) and print their rows."""
+                   model: str = "nist-large", progress_stream: TextIO | None = None) -> int:
+    """Run the named suites (all when empty) and print their rows; a progress bar over
+    the suites goes to ``progress_stream`` (stderr) when it is a terminal and the
+    output is not JSON."""
+    from tqdm import tqdm
+
     from robocrane.apps.cli import UsageError
+    from robocrane.progress import progress_bar
 
     names = suites or list(SUITES)
     unknown = [s for s in names if s not in SUITES]
     if unknown:
         raise UsageError(f"unknown benchmark suite {unknown[0]!r}; suites: {', '.join(SUITES)}")
     results: dict[str, list[Row]] = {}
-    for name in names:
-        try:
-            mod = importlib.import_module(SUITES[name])
-        except ModuleNotFoundError:
-            if suites:
-                raise UsageError(f"benchmark suite {name!r} is not available") from None
-            continue
-        rows = mod.run(quick=quick, model=model) if name == "kinematics" else mod.run(quick=quick)
-        results[name] = rows
-        if not json_output:
-            print(f"\n== {name} ==")
-            print(format_rows(rows), flush=True)
+    bar = progress_bar(len(names), unit="suite", desc="bench", stream=progress_stream,
+                       enabled=False if json_output else None, leave=False)
+    try:
+        for name in names:
+            bar.set_postfix_str(name)
+            try:
+                mod = importlib.import_module(SUITES[name])
+            except ModuleNotFoundError:
+                if suites:
+                    raise UsageError(f"benchmark suite {name!r} is not available") from None
+                bar.update(1)
+                continue
+            rows = (mod.run(quick=quick, model=model) if name == "kinematics"
+                    else mod.run(quick=quick))
+            results[name] = rows
+            if not json_output:  # around the bar, which stays below the tables
+                tqdm.write(f"\n== {name} ==\n{format_rows(rows)}", file=sys.stdout)
+                sys.stdout.flush()
+            bar.update(1)
+    finally:
+        bar.close()
     if json_output:
         print(json.dumps(results))
     return 0

@@ -30,9 +30,9 @@ class StudyUsageError(RobocraneError):
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    from robocrane.progress import progress_bar
     from robocrane.studies.engines import make_engine
     from robocrane.studies.output import json_ready, write_outputs
-    from robocrane.studies.progress import Progress
     from robocrane.studies.runner import run_study
     from robocrane.studies.spec import load_study
 
@@ -41,7 +41,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     engine = make_engine(args.workers, args.dask_local, args.scheduler)
     try:
         total = study.grid.size * len(study.cases)
-        bar = Progress(total, enabled=None if not args.json else False)
+        bar = progress_bar(total, unit="poses", desc=study.name,
+                           enabled=False if args.json else None)
         res = run_study(study, engine, bar)
     finally:
         engine.close()
