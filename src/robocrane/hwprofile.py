@@ -25,6 +25,7 @@ import numpy as np
 from robocrane.config import Table, read_toml
 from robocrane.devices.interfaces import N_ANALOG_CHANNELS, N_DRIVES, FloatArray
 from robocrane.errors import ConfigError
+from robocrane.resources import shipped_dir
 
 DriveBackend = Literal["sim", "canopen"]
 TorqueBackend = Literal["sim", "canopen"]
@@ -66,7 +67,7 @@ control period)."""
 DEFAULT_BOARD_DT_S = 1.0 / 3000.0
 """The servo-board emulation's cycle: about the seed's 340 µs, a divisor of 1 ms [s]."""
 
-HW_DIR = Path(__file__).resolve().parents[2] / "hw"
+HW_DIR = shipped_dir("hw")
 DEFAULT_PROFILE = HW_DIR / "sim.toml"
 
 

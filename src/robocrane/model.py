@@ -33,6 +33,7 @@ from robocrane.crane import (
 from robocrane.errors import ModelError
 from robocrane.kinematics import SixLegMechanism
 from robocrane.poses import pose_from_xyzrpy
+from robocrane.resources import shipped_file
 
 FloatArray = NDArray[np.float64]
 
@@ -356,8 +357,8 @@ def resolve_model_path(name: str | Path) -> Path:
     p = Path(name)
     if p.exists() or p.suffix == ".toml" or len(p.parts) > 1:
         return p
-    shipped = Path(__file__).resolve().parents[2] / "models" / f"{name}.toml"
-    return shipped if shipped.exists() else p
+    shipped = shipped_file("models", str(name))
+    return p if shipped is None else shipped
 
 
 def load_crane(path: str | Path) -> Crane:

@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 from robocrane.config import Table, read_toml
 from robocrane.control.dualqp import GI_OK, SETTINGS, gi_solve, workspace_sizes
 from robocrane.errors import ConfigError
+from robocrane.resources import shipped_dir
 
 FloatArray = NDArray[np.float64]
 Backend = Literal["gi", "daqp", "proxqp", "osqp"]
@@ -46,7 +47,7 @@ DEFAULT_SOLVER = "gi"
 STATUS_OK = 0
 STATUS_FAILED = 1
 
-SOLVERS_DIR = Path(__file__).resolve().parents[3] / "solvers"
+SOLVERS_DIR = shipped_dir("solvers")
 
 
 class SolverProfileError(ConfigError):
