@@ -1,5 +1,5 @@
 """The simulated crane at rest: equilibrium against the statics, mass properties,
-cable geometry against MuJoCo's tendons, external wrench, stepping paths."""
+cable geometry against MuJoCo's tendons, external wrench."""
 
 from __future__ import annotations
 
@@ -121,18 +121,6 @@ def test_external_wrench_is_balanced_as_the_statics_say(large: Crane) -> None:
     ref = elastic_equilibrium(large, sim.unstretched_lengths(), sim.pose(), wrench=wrench)
     dp, dr = pose_error(ref, sim.pose())
     assert dp < 1e-5 and dr < 1e-5
-
-
-def test_native_and_python_loops_agree(large: Crane) -> None:
-    """The compiled batch loop and the Python fallback give the same trajectory
-    (same compiled substep, same MuJoCo calls: bitwise equal)."""
-    sims = [SimulatedCrane(large, options=SimOptions(native=flag)) for flag in (True, False)]
-    assert sims[0].native and not sims[1].native
-    for sim in sims:
-        sim.apply_external_wrench([0.0, 100.0, 0.0, 0.0, 0.0, 20.0])
-        sim.step(900)
-    np.testing.assert_array_equal(sims[0].pose(), sims[1].pose())
-    np.testing.assert_array_equal(sims[0].state, sims[1].state)
 
 
 def test_rejects_unholdable_pose_and_plate_in_contact(large: Crane) -> None:

@@ -4,7 +4,7 @@ One call of :func:`substep` sits between MuJoCo's ``mj_step1`` (kinematics,
 collisions) and ``mj_step2`` (forces → accelerations → Euler integration). It
 handles the six winches in compiled code; :func:`run_native` runs whole
 batches of physics steps without returning to Python by calling MuJoCo's C
-entry points by address (see :mod:`robocrane.sim.mjlib`).
+entry points by address (see :mod:`robocrane._cabi`, which also has the fallback).
 
 **Two rates.** The rigid body and contact (MuJoCo) advance by the physics step
 (default 1 ms); the servo boards, winches, drums and encoders by the board

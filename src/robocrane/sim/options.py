@@ -52,7 +52,9 @@ class SimOptions:
             ``counts_per_m·(L − L_home)``); an offset near ``2**bits`` exercises wrap.
         drives_enabled: start with the drives enabled, holding position
             (otherwise disabled with brakes applied).
-        native: step in compiled code through MuJoCo's C API (None: when available).
+        native: step in compiled code through MuJoCo's C API by address; False: the
+            public-API fallback, the same trajectory (None: native where available,
+            unless ``ROBOCRANE_SIM_NATIVE=0``; see :mod:`robocrane._cabi`).
         visual: add non-colliding geoms that draw the platform.
         tendons: add MuJoCo spatial tendons along the cables (for rendering and
             checks; the cable forces never use them, and they cost about a

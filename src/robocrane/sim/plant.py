@@ -32,6 +32,7 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike
 
+from robocrane._cabi import NATIVE_ENV, mujoco_steppers, mujoco_structs, native_requested
 from robocrane.crane import Crane
 from robocrane.devices.clock import SimulatedClock
 from robocrane.devices.interfaces import N_DRIVES, FloatArray
@@ -42,7 +43,6 @@ from robocrane.sim.analog import SimAnalogInputs
 from robocrane.sim.drives import SimTorqueOutput, SimWinchDrives
 from robocrane.sim.faults import Fault, FaultKind, clear, inject
 from robocrane.sim.mjcf import Inertial, build_mjcf, combine, plate_inertial, plate_spec, subtract
-from robocrane.sim.mjlib import addresses, native_steppers
 from robocrane.sim.options import SensorNoise, SimOptions
 from robocrane.sim.servo import BRAKE_FACTOR, tune_servo
 
@@ -217,13 +217,15 @@ class SimulatedCrane:
         self._globals[k.G_NSUB] = self.board_steps
         self._faults: set[Fault] = set()
         self._meta = self._kernel_meta()
-        steppers = native_steppers()
-        if opts.native is True and steppers is None:
-            raise RobocraneError("native stepping is not available with this MuJoCo build")
-        self._native = steppers is not None and opts.native is not False
-        if steppers is not None and self._native:
+        want = native_requested() if opts.native is None else opts.native
+        steppers = None if want is False else mujoco_steppers()
+        if want is True and steppers is None:
+            raise RobocraneError("native stepping is not available with this MuJoCo build "
+                                 f"(SimOptions(native=True) or {NATIVE_ENV}=1)")
+        self._native = steppers is not None
+        if steppers is not None:
             self._meta[k.M_STEP1], self._meta[k.M_STEP2] = steppers
-            self._meta[k.M_MODEL], self._meta[k.M_DATA] = addresses(m, d)
+            self._meta[k.M_MODEL], self._meta[k.M_DATA] = mujoco_structs(m, d)
 
         # -- devices ---------------------------------------------------------------
         self.drives = SimWinchDrives(self)
