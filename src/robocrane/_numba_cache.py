@@ -156,15 +156,14 @@ class Stamp:
     base: Path
     sources: Sources
     environment: dict[str, str]
+    root: Path = ROOT
+    _fresh: dict[str, bool] = field(default_factory=dict, repr=False)
+    _by_path: dict[str, str] = field(default_factory=dict, repr=False)
 
     @property
     def directory(self) -> Path:
         """``<base>/<stamp>``: numba's cache directory for this process."""
         return self.base / self.value
-
-    root: Path = ROOT
-    _fresh: dict[str, bool] = field(default_factory=dict, repr=False)
-    _by_path: dict[str, str] = field(default_factory=dict, repr=False)
 
     def describe(self) -> dict[str, Any]:
         """What the stamp covers (written beside the cache, shown by ``cache info``)."""
