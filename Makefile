@@ -15,6 +15,7 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[canopen,dask,dev]'
+	$(VENV)/bin/robocrane cache warm
 	touch $(STAMP)
 
 setup: $(STAMP)
