@@ -144,7 +144,7 @@ def test_the_package_caches_in_its_stamp_directory() -> None:
     assert numba.core.config.CACHE_DIR == str(stamp.directory)
     assert stamp.directory.name == stamp.value == nc.compute(config=numba.core.config).value
     assert "robocrane._numba_cache.StampLocator" in numba.core.config.CACHE_LOCATOR_CLASSES
-    assert {"robocrane._kernels", "robocrane.control.cycle", "robocrane.sim.kernel",
+    assert {"robocrane._kernels", "robocrane.control.core.qp", "robocrane.sim.kernel",
             "robocrane.studies._kernel"} <= set(stamp.sources.compiled)
     closure = stamp.sources.closure(stamp.sources.compiled)
     assert "robocrane.errors" in closure and "robocrane.control.controller" not in closure

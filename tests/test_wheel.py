@@ -95,3 +95,18 @@ def test_a_checkout_reads_its_own_directories() -> None:
     assert resolve_hw_profile_path("sim-spaceball").resolve() == ROOT / "hw" / "sim-spaceball.toml"
     assert Path(load_solver_profile("gi").source).resolve() == ROOT / "solvers" / "gi.toml"
     assert shipped_file("models", "no-such-crane") is None
+
+
+def test_the_package_list_holds_every_package() -> None:
+    """pyproject's fixed package list (code and shipped data) names every package under
+    src/: a new package that is not added would be missing from the wheel."""
+    import tomllib
+
+    from setuptools import find_packages
+
+    listed = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    code = {p for p in listed["packages"] if not p.startswith("robocrane._data")}
+    assert code == set(find_packages(str(ROOT / "src")))
+    data = set(listed["packages"]) - code
+    assert data == {f"robocrane._data.{d}" for d in ("models", "hw", "solvers")}
+    assert set(listed["package-dir"]) == {"", *data}

@@ -44,6 +44,7 @@ def test_a_block_overrun_is_a_latched_fault_under_boundscheck(tmp_path: Path) ->
     shutil.copytree(SRC, tree, ignore=shutil.ignore_patterns("__pycache__", "*.egg-info"))
     for data in ("models", "hw", "solvers"):  # (the shipped data, beside src/ as in the repo)
         shutil.copytree(SRC.parent / data, tmp_path / data)
+    shutil.copy(SRC.parent / "pyproject.toml", tmp_path)  # (what marks a source checkout)
     qp_file = tree / "robocrane" / "control" / "core" / "qp.py"
     text = qp_file.read_text()
     assert ORIGINAL in text  # the mutation still applies to the current source

@@ -57,7 +57,11 @@ class SupervisionSettings:
             plus ``slack_n``) [N].
         slack_s: for this long [s].
         stuck_counts: a cable's set-point moving this many encoder counts without its
-            encoder counting once is a stuck or slipping roller [counts].
+            encoder counting once, while its load cell is ``stuck_tension_n`` off the
+            model's tension (a drum that turned unseen; winch friction may hold a drum
+            for a few counts while its set-point creeps), is a stuck or slipping roller
+            (without load cells: four times as many counts) [counts].
+        stuck_tension_n: see ``stuck_counts`` (None: 2 % of ``t_max``) [N].
         divergence_m, divergence_s: a measured cable length this far off its set-point
             for this long [m, s].
         disagree_rel, disagree_abs_n, disagree_s: a load cell and the model's tension at
@@ -78,6 +82,7 @@ class SupervisionSettings:
     slack_expect_n: float | None = None
     slack_s: float = 0.01
     stuck_counts: float = 12.0
+    stuck_tension_n: float | None = None
     divergence_m: float = 0.015
     divergence_s: float = 0.02
     disagree_rel: float = 0.25
@@ -105,6 +110,8 @@ class SupervisionSettings:
                                else self.slack_expect_n),
             "slack_cycles": cycles(self.slack_s),
             "stuck_counts": self.stuck_counts,
+            "stuck_tension_n": 0.02 * t_max if self.stuck_tension_n is None
+            else self.stuck_tension_n,
             "divergence_m": self.divergence_m,
             "divergence_cycles": cycles(self.divergence_s),
             "disagree_rel": self.disagree_rel,

@@ -94,7 +94,8 @@ SUPERVISION_SETTINGS = record(
     ("slack_n", F8),                      # a load cell below this is slack...
     ("slack_expect_n", F8),               # ...when the model expects at least this
     ("slack_cycles", I8),
-    ("stuck_counts", F8),                 # commanded counts without a count: stuck encoder
+    ("stuck_counts", F8),                 # commanded counts without a count: stuck encoder...
+    ("stuck_tension_n", F8),              # ...when the load cell is this far off the model
     ("divergence_m", F8),                 # measured length this far off its set-point
     ("divergence_cycles", I8),
     ("disagree_rel", F8),                 # load cell and model apart by rel·t + abs

@@ -13,8 +13,11 @@ code                 when
 ``SLACK``            a load cell reads below ``slack_n`` while the model expects a
                      taut cable: a broken or slack cable
 ``STUCK``            a cable's set-point moved on by ``stuck_counts`` encoder counts
-                     (net, in one direction) without its encoder counting once: a
-                     stuck or slipping roller
+                     (net, in one direction) without its encoder counting once, while
+                     its load cell is ``stuck_tension_n`` off the model's tension (the
+                     drum turned unseen: a stuck or slipping roller, not a drum that
+                     friction holds for a few counts); without load cells, four times
+                     as many counts
 ``DIVERGENCE``       a cable's measured length is ``divergence_m`` off its set-point
 ``DISAGREE``         a load cell and the model's tension at the estimate disagree by
                      more than ``rel·t + abs``
@@ -102,6 +105,8 @@ def supervise_into(model, p, meas, est, cmd, sup, ws, saturated, setpoint,
     while its set-point creeps)."""
     dt = p.dt_s
     sup.cycles += 1
+    cells = p.n_cells == 6
+    regular = cells and model_tensions(model, meas, est, sup, ws)
     # -- the encoders against the set-points ------------------------------------------
     for i in range(6):
         # (signed: a set-point that dithers about one count at a limit moves nowhere)
@@ -116,22 +121,26 @@ def supervise_into(model, p, meas, est, cmd, sup, ws, saturated, setpoint,
         sup.div_n[i] = sup.div_n[i] + 1 if setpoint and off > p.divergence_m else 0
         sup.sat_n[i] = sup.sat_n[i] + 1 if saturated[i] else 0
     for i in range(6):
-        if abs(sup.stuck_acc[i]) >= p.stuck_counts:
-            return _fail(sup, SUP_STUCK, i, abs(sup.stuck_acc[i]), 0.0)
+        acc = abs(sup.stuck_acc[i])
+        if acc >= p.stuck_counts:
+            # the drum turned though its encoder did not count: the cable's real length,
+            # and so its tension, left the model's
+            unseen = regular and abs(meas.t_meas[i] - sup.t_model[i]) > p.stuck_tension_n
+            if unseen or acc >= 4.0 * p.stuck_counts:
+                return _fail(sup, SUP_STUCK, i, acc, 0.0)
     for i in range(6):
         if sup.div_n[i] >= p.divergence_cycles:
             return _fail(sup, SUP_DIVERGENCE, i, cmd.lengths[i] - meas.lengths[i], 0.0)
     for i in range(6):
         if sup.sat_n[i] >= p.saturation_cycles:
             return _fail(sup, SUP_SATURATION, i, sup.sat_n[i] * dt, 0.0)
-    if p.n_cells != 6:
+    if not cells:
         return SUP_OK
     # -- the load cells against the rating and the model ---------------------------------
     t = meas.t_meas
     for i in range(6):
         if t[i] > model.t_max_n:
             return _fail(sup, SUP_OVER_TENSION, i, t[i], model.t_max_n)
-    regular = model_tensions(model, meas, est, sup, ws)
     tm = sup.t_model
     for i in range(6):
         taut = regular and tm[i] >= p.slack_expect_n
