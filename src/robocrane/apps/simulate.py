@@ -24,7 +24,9 @@ Timeline events ``(t_s, kind, value)``, applied at the first cycle at or after `
 * ``fault``: ``(kind, index)`` or ``(kind, index, counts)`` injected into the
   simulated crane (:mod:`robocrane.sim.faults`); ``clear-fault`` removes one.
 
-Every cycle is recorded in the returned :class:`Trace`.
+Every cycle is recorded in the returned :class:`Trace`; with ``record=FILE.mcap``
+also in a session log (:mod:`robocrane.apps.log`), with the commands the timeline
+applied and what it did to the simulated crane.
 """
 
 from __future__ import annotations
@@ -119,6 +121,8 @@ class Trace:
     status: StatusTrace
     events: list[tuple[float, str]] = field(default_factory=list)
     crane: Crane | None = None
+    log: dict[str, Any] | None = None
+    """The session log's report when the run was recorded (path, cycles, drops)."""
 
     def summary(self) -> dict[str, Any]:
         """Headline figures of a run."""
@@ -203,6 +207,9 @@ def simulate(
     sim_payload_mass: float | None = None,
     on_controller: Callable[[Controller], None] | None = None,
     payload_size: Sequence[float] | None = None,
+    record: str | Path | None = None,
+    record_force: bool = False,
+    replay: Any = None,
 ) -> Trace:
     """Run the controller on the simulated crane (see the module docstring).
 
@@ -223,6 +230,11 @@ def simulate(
         on_controller: called with the controller before the run (instrumentation).
         payload_size: a box around the payload's centre of mass that the
             controller keeps clear of obstacles [m] (None: no payload geometry).
+        record: write a session log (MCAP) of the run to this file.
+        record_force: replace an existing log file.
+        replay: a recorded session to play instead of a scripted operator
+            (:class:`robocrane.apps.replay.ReplayScript`: its operator device, and the
+            commands and simulator events at their cycles).
 
     Raises:
         RobocraneError: bad model, profile, timeline or arguments (before running).
@@ -261,8 +273,11 @@ def simulate(
                 pressed[v] = t + BUTTON_PRESS_S
         buttons = sorted(b for b, until in pressed.items() if until > m + 1e-12)
         steps.append((m, axes, buttons))
-    operator = ScriptedOperatorInput(steps, sim.clock, timeout_s=settings.operator_timeout_s,
-                                     packet_period_s=OPERATOR_PACKET_S)
+    operator: Any = ScriptedOperatorInput(steps, sim.clock,
+                                          timeout_s=settings.operator_timeout_s,
+                                          packet_period_s=OPERATOR_PACKET_S)
+    if replay is not None:
+        operator = replay.operator(sim.clock)
     analog = profile.analog
     devices = Devices(drives=sim.drives, operator=operator, clock=sim.clock,
                       torque=sim.torque_output, analog=sim.analog,
@@ -277,37 +292,64 @@ def simulate(
         on_controller(ctl)
     dt = settings.period_s
     n = round(duration_s / dt)
+    rec = None
+    if record is not None:
+        from robocrane.apps.log.meta import session_metadata
+        from robocrane.apps.log.recorder import SessionRecorder
+
+        kind = "replay" if replay is not None else "simulate"
+        meta = session_metadata(
+            kind=kind, crane=crane, profile=profile,
+            settings=settings, payload_mass=payload_mass, payload_com=com, solver=solver,
+            seed=seed, start_pose=start_pose, payload_size=payload_size, duration_s=duration_s,
+            timeline=events, sim_payload_mass=sim_payload_mass)
+        rec = SessionRecorder(record, ctl, kind=kind, metadata=meta, plant=sim,
+                              on_full="wait", force=record_force)
     tr = _Recorder(n)
     pending = [e for e in events if not (e[1] in ("input",) or (e[1] == "button"
                                                                 and isinstance(e[2], int)))]
     j = 0
-    for k in range(n):
-        t = k * dt
-        while j < len(pending) and pending[j][0] <= t + 1e-12:
-            _apply(pending[j], ctl, sim)
-            j += 1
-        st = ctl.step()
-        tr.record(k, t, sim, ctl, st)
-        sim.clock.sleep_until((k + 1) * dt)
+    try:
+        for k in range(n):
+            t = k * dt
+            while j < len(pending) and pending[j][0] <= t + 1e-12:
+                _apply(pending[j], ctl, sim, rec)
+                j += 1
+            if replay is not None:
+                replay.before_step(k, ctl, sim, rec)
+            st = ctl.step()
+            tr.record(k, t, sim, ctl, st)
+            if rec is not None:
+                rec.record(st, tr.pose[k], tr.tens[k])
+            sim.clock.sleep_until((k + 1) * dt)
+    finally:
+        report = rec.close() if rec is not None else None
     trace = tr.finish()
     trace.events = list(ctl.mode.events)
     trace.crane = crane
+    trace.log = None if report is None else report.as_dict()
     return trace
 
 
-def _apply(event: tuple[float, str, Any], ctl: Controller, sim: Any) -> None:
+def _apply(event: tuple[float, str, Any], ctl: Controller, sim: Any, rec: Any = None) -> None:
+    """Apply a timeline event before the cycle's step (commands and simulator events are
+    logged when ``rec`` records the run)."""
     _t, kind, value = event
-    if kind == "button":
-        ctl.command(str(value))
-    elif kind == "frame":
-        ctl.command(f"frame:{value}")
-    elif kind == "wrench":
+    if kind in ("button", "frame"):
+        name = str(value) if kind == "button" else f"frame:{value}"
+        ok = ctl.command(name)
+        if rec is not None:
+            rec.command(name, ok, "script")
+        return
+    if kind == "wrench":
         sim.apply_external_wrench(value)
     elif kind == "fault":
         sim.inject_fault(str(value[0]), int(value[1]), counts=int(value[2]) if len(value) > 2
                          else 0)
     elif kind == "clear-fault":
         sim.clear_fault(str(value[0]), int(value[1]))
+    if rec is not None:
+        rec.sim_event(kind, value.tolist() if isinstance(value, np.ndarray) else list(value))
 
 
 class _Recorder:

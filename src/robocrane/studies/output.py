@@ -9,12 +9,22 @@ Files written by :func:`write_outputs` into the output directory:
 * ``<name>.json`` — the summary (also printed by ``robocrane study run --json``);
 * ``<name>_case<i>.png`` — slices through the case's maps;
 * ``<name>_designs.png`` (design studies), ``<name>_payload.png`` (several payloads).
+
+Every file is written to a temporary name and renamed into place
+(:mod:`robocrane._io`): an interrupt leaves the previous result whole. The data
+file and the summary carry the same ``run_id``, and the summary is renamed into
+place after the data file, so a summary never describes data that is not there
+(:func:`load_result` with ``summary=`` checks the pair). :func:`write_outputs`
+refuses to replace an existing result unless told to (``on_exists``).
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
+import secrets
+import time
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +32,8 @@ import numpy as np
 from matplotlib.colors import ListedColormap
 from matplotlib.figure import Figure
 
+from robocrane import _io
+from robocrane.errors import RobocraneError
 from robocrane.studies.grid import UNITS
 from robocrane.studies.runner import StudyResult
 
@@ -44,13 +56,20 @@ def json_ready(o: Any) -> Any:
     return o
 
 
+def new_run_id() -> str:
+    """An identifier shared by the files of one write (time, process, random)."""
+    return f"{time.strftime('%Y%m%dT%H%M%S')}-{os.getpid()}-{secrets.token_hex(4)}"
+
+
 def save_result(res: StudyResult, path: str | Path) -> Path:
-    """Write the data file (compressed npz)."""
+    """Write the data file (compressed npz) atomically; the summary's ``run_id`` (one is
+    made when absent) is stored with it."""
     p = Path(path)
+    res.summary.setdefault("run_id", new_run_id())
     meta = {"format": FORMAT_VERSION, "name": res.name, "kind": res.kind,
             "axis_names": list(res.axis_names), "labels": res.labels, "params": res.params,
             "summary": res.summary}
-    np.savez_compressed(
+    _io.save_npz(
         p, min_margin=res.min_margin, max_tension=res.max_tension, limiting=res.limiting,
         status=res.status, axis0=res.axes[0], axis1=res.axes[1], axis2=res.axes[2],
         meta=np.array(json.dumps(json_ready(meta))),
@@ -58,10 +77,25 @@ def save_result(res: StudyResult, path: str | Path) -> Path:
     return p
 
 
-def load_result(path: str | Path) -> StudyResult:
-    """Read a data file written by :func:`save_result`."""
+class StaleSummaryError(RobocraneError):
+    """A study summary does not belong to the data file beside it."""
+
+
+def load_result(path: str | Path, summary: str | Path | None = None) -> StudyResult:
+    """Read a data file written by :func:`save_result`; with ``summary`` (the JSON
+    beside it), check that both come from the same write.
+
+    Raises:
+        StaleSummaryError: the summary's ``run_id`` is not the data file's.
+    """
     with np.load(Path(path), allow_pickle=False) as z:
         meta = json.loads(str(z["meta"]))
+        if summary is not None:
+            theirs = json.loads(Path(summary).read_text(encoding="utf-8")).get("run_id")
+            ours = meta["summary"].get("run_id")
+            if theirs != ours:
+                raise StaleSummaryError(f"{summary}: run_id {theirs!r} is not that of "
+                                        f"{path} ({ours!r}); rerun the study")
         return StudyResult(
             name=meta["name"], kind=meta["kind"], axis_names=tuple(meta["axis_names"]),
             axes=(z["axis0"], z["axis1"], z["axis2"]), labels=meta["labels"],
@@ -142,9 +176,7 @@ def plot_case(res: StudyResult, case: int, path: str | Path) -> Path:
             ax.set_title(f"{title}, {where}", fontsize=9)
     fig.suptitle(f"{res.name}: case {case} — {res.labels[case]}\n"
                  "grey: infeasible; black line: feasible boundary", fontsize=10)
-    p = Path(path)
-    fig.savefig(p, dpi=80)
-    return p
+    return _io.save_figure(fig, path, dpi=80)
 
 
 def plot_designs(res: StudyResult, path: str | Path) -> Path:
@@ -161,9 +193,7 @@ def plot_designs(res: StudyResult, path: str | Path) -> Path:
     unit = "m³" if obj.get("name") == "feasible_volume" else "N"
     ax.set_ylabel(f"{obj.get('name', 'score')} [{unit}]")
     ax.set_title(f"{res.name}: designs ranked by {obj.get('meaning', '')}", fontsize=9)
-    p = Path(path)
-    fig.savefig(p, dpi=80)
-    return p
+    return _io.save_figure(fig, path, dpi=80)
 
 
 def plot_payload(res: StudyResult, path: str | Path) -> Path:
@@ -187,17 +217,28 @@ def plot_payload(res: StudyResult, path: str | Path) -> Path:
     ax.set_ylabel(f"feasible volume [{unit}]")
     ax.set_title(f"{res.name}: feasible volume vs payload", fontsize=9)
     ax.legend(fontsize=6)
-    p = Path(path)
-    fig.savefig(p, dpi=80)
-    return p
+    return _io.save_figure(fig, path, dpi=80)
 
 
 def write_outputs(res: StudyResult, out_dir: str | Path, plots: bool = True,
-                  max_plots: int = 6) -> dict[str, Any]:
-    """Write data file, summary and plots; returns the file names (added to the summary)."""
+                  max_plots: int = 6, *, on_exists: _io.OnExists = "overwrite"
+                  ) -> dict[str, Any]:
+    """Write data file, summary and plots; returns the file names (added to the summary).
+
+    Each file is written atomically; the data file goes into place before the
+    summary. ``on_exists``: an existing data file or summary is replaced
+    (``"overwrite"``), refused before anything is written (``"error"``:
+    :class:`~robocrane._io.OutputExistsError`), or kept while this result is
+    written under a dated stem (``"dated"``).
+    """
     d = Path(out_dir)
     d.mkdir(parents=True, exist_ok=True)
     stem = "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in res.name) or "study"
+    data = d / f"{stem}.npz"
+    if on_exists != "overwrite" and (data.exists() or (d / f"{stem}.json").exists()):
+        if on_exists == "error":
+            _io.claim_all([data, d / f"{stem}.json"], False)
+        stem = _io.dated_path(data).stem
     files: dict[str, Any] = {"data": str(d / f"{stem}.npz"), "summary": str(d / f"{stem}.json"),
                              "plots": []}
     if plots:
@@ -208,7 +249,8 @@ def write_outputs(res: StudyResult, out_dir: str | Path, plots: bool = True,
         if len({c["payload_kg"] for c in res.summary["cases"]}) > 1:
             files["plots"].append(str(plot_payload(res, d / f"{stem}_payload.png")))
     res.summary["files"] = files
+    res.summary["run_id"] = new_run_id()
     save_result(res, files["data"])
-    Path(files["summary"]).write_text(
-        json.dumps(json_ready(res.summary), indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    _io.write_text(files["summary"],
+                   json.dumps(json_ready(res.summary), indent=2, allow_nan=False) + "\n")
     return files

@@ -30,6 +30,7 @@ class StudyUsageError(RobocraneError):
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    from robocrane._io import claim_all
     from robocrane.studies.engines import make_engine
     from robocrane.studies.output import json_ready, write_outputs
     from robocrane.studies.progress import Progress
@@ -38,6 +39,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     study = load_study(args.study)
     out = Path(args.out) if args.out else Path("out") / study.name
+    stem = "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in study.name) or "study"
+    # (refused before the study runs, not after)
+    claim_all([out / f"{stem}.npz", out / f"{stem}.json"], args.force)
     engine = make_engine(args.workers, args.dask_local, args.scheduler)
     try:
         total = study.grid.size * len(study.cases)
@@ -46,7 +50,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     finally:
         engine.close()
     files = write_outputs(res, out, plots=study.plots and not args.no_plots,
-                          max_plots=study.max_plots)
+                          max_plots=study.max_plots,
+                          on_exists="overwrite" if args.force else "error")
     if args.json:
         print(json.dumps(json_ready(res.summary), allow_nan=False))
         return EXIT_OK
@@ -147,6 +152,8 @@ def register(subparsers: Any) -> None:
     eng.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                      help="use the Dask scheduler at this address")
     run.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    run.add_argument("--force", action="store_true",
+                     help="replace an existing result in the output directory")
     run.add_argument("--json", action="store_true", help="print one JSON object (the summary)")
 
     ev = sub.add_parser("evaluate", help="tensions and feasibility of many poses",
