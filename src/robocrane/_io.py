@@ -130,12 +130,14 @@ def write_text(path: str | Path, text: str) -> Path:
     return write_bytes(path, text.encode("utf-8"))
 
 
-def save_npz(path: str | Path, *, compressed: bool = True, **arrays: Any) -> Path:
-    """``numpy.savez(_compressed)`` to ``path`` atomically (``path`` should end in .npz)."""
+def save_npz(path: str | Path, arrays: dict[str, Any] | None = None, /,
+             **more: Any) -> Path:
+    """``numpy.savez_compressed`` of ``arrays`` and ``more`` to ``path`` atomically."""
     import numpy as np
 
+    data = dict(arrays or {}, **more)
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
-        (np.savez_compressed if compressed else np.savez)(f, **arrays)
+        np.savez_compressed(f, **data)
     return Path(path)
 
 

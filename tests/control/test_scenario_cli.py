@@ -12,7 +12,7 @@ from robocrane.apps.cli import main
 from robocrane.apps.scenario import ScenarioError, load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
-PIPE = ROOT / "examples" / "scenarios" / "pipe_flange_alignment.toml"
+PIPE = ROOT / "examples" / "scenarios" / "pipe_flange_alignment.scenario.toml"
 
 
 @pytest.mark.slow
@@ -21,7 +21,7 @@ def test_scenario_runs_and_meets_its_expectations(tmp_path: Path,
     code = main(["simulate", str(PIPE), "--out", str(tmp_path), "--json"])
     s = json.loads(capsys.readouterr().out)
     assert code == 0 and s["passed"], s["failed"]
-    assert any("tool-frame" in e for e in s["events"])
+    assert any("frame:tool:pipe-flange" in e for e in s["events"])
     data = np.load(tmp_path / "trace.npz")
     assert data["pose"].shape == (5000, 4, 4)
     assert json.loads((tmp_path / "summary.json").read_text())["cycles"] == 5000
@@ -32,14 +32,14 @@ def test_failed_expectation_exits_1(tmp_path: Path, capsys: pytest.CaptureFixtur
     sc = tmp_path / "s.toml"
     sc.write_text(PIPE.read_text().replace('final_mode = "stopped"', 'final_mode = "force"'))
     assert main(["simulate", str(sc)]) == 1
-    assert "FAILED: expected final mode 'force'" in capsys.readouterr().out
+    assert "expect.final_mode: expected final mode 'force'" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("edit, field", [
     (("duration_s = 5.0", "duration_s = -1.0"), "duration_s"),
     (("button = \"servo\"", "button = true"), "events[0].button"),
     (("input = [0.0, 0.6, 0.0, 0.0, 0.0, 0.0]", "input = [0.0, 0.6]"), "events[4].input"),
-    (("t_s = 0.2\n", "t_s = 0.2\nframe = \"base\"\n"), "events[1]"),
+    (("t_s = 0.2\n", "t_s = 0.2\nbutton = 7\n"), "events[1]"),
     (("seed = 0", "seed = 0\ncolour = 1"), "colour"),
 ])
 def test_malformed_scenarios(tmp_path: Path, edit: tuple[str, str], field: str) -> None:

@@ -16,6 +16,10 @@ point, as the controller does every cycle), and the cable tensions with their
 margins. Prints a table, and writes ``demo.png`` (lengths, tensions against
 their limits, forward-kinematics error) and ``demo.json`` into the output
 directory.
+
+Outputs are written atomically (:mod:`robocrane._io`). Earlier outputs in the
+directory are kept: the new ones get a dated name (``teleop-20250101-120000.png``)
+unless ``force``. ``record`` writes a session log (MCAP) of the teleoperation.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from robocrane import _io
 from robocrane.crane import Crane
 from robocrane.model import load_crane
 from robocrane.poses import pose_error, pose_from_xyzrpy
@@ -134,26 +139,38 @@ def _plot(crane: Crane, res: dict[str, Any], path: Path) -> None:
     axes[2].set_xlabel("path point")
     axes[2].legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    _io.save_figure(fig, path, dpi=100)
     plt.close(fig)
 
 
+def output_names(out_dir: Path, names: list[str], force: bool) -> list[Path]:
+    """Where outputs ``names`` go in ``out_dir``: their own names when none exists (or
+    ``force``), else all under one new dated stem (the earlier ones are kept)."""
+    plain = [out_dir / n for n in names]
+    if force or not any(p.exists() for p in plain):
+        return plain
+    stamp = _io.dated_path(plain[0]).stem[len(plain[0].stem):]
+    return [p.with_name(f"{p.stem}{stamp}{p.suffix}") for p in plain]
+
+
 def run_demo(model: str, out: str | Path, *, json_output: bool = False,
-             payload_mass: float | None = None, kind: str = "teleop") -> int:
+             payload_mass: float | None = None, kind: str = "teleop",
+             record: str | Path | None = None, force: bool = False) -> int:
     """Run a demo on ``model`` and write its outputs into ``out``; returns an exit status."""
     if kind == "teleop":
-        return run_teleop_demo(model, out, json_output=json_output)
+        return run_teleop_demo(model, out, json_output=json_output, record=record,
+                               force=force)
     crane = load_crane(model)
     mass = 0.5 * crane.payload.max_mass_kg if payload_mass is None else payload_mass
     res = compute_demo(crane, mass)
     out_dir = Path(out)
     out_dir.mkdir(parents=True, exist_ok=True)
-    png = out_dir / "demo.png"
+    png, js = output_names(out_dir, ["demo.png", "demo.json"], force)
     _plot(crane, res, png)
-    summary = dict(res["summary"], plot=str(png), data=str(out_dir / "demo.json"))
+    summary = dict(res["summary"], plot=str(png), data=str(js))
     data = dict(summary, lengths_m=res["lengths"].tolist(), tensions_n=res["tensions"].tolist(),
                 margins_n=res["margins"].tolist())
-    (out_dir / "demo.json").write_text(json.dumps(data, indent=1))
+    _io.write_text(js, json.dumps(data, indent=1))
     if json_output:
         print(json.dumps(summary))
     else:
@@ -167,7 +184,7 @@ def run_demo(model: str, out: str | Path, *, json_output: bool = False,
             f"FK round trip within {s['fk_max_position_error_m']:.1e} m / "
             f"{s['fk_max_rotation_error_rad']:.1e} rad in <= {s['fk_max_iterations']} iterations"
         )
-        print(f"plot: {png}\ndata: {out_dir / 'demo.json'}")
+        print(f"plot: {png}\ndata: {js}")
     return 0 if summary["all_feasible"] else 1
 
 
@@ -198,7 +215,8 @@ TELEOP_PAYLOAD_KG = 150.0
 
 
 def run_teleop_demo(model: str, out: str | Path, *, json_output: bool = False,
-                    duration_s: float = TELEOP_DURATION_S) -> int:
+                    duration_s: float = TELEOP_DURATION_S, record: str | Path | None = None,
+                    force: bool = False) -> int:
     """The simulated teleoperation demo; returns an exit status (0 when all went well)."""
     from robocrane.apps.simulate import simulate
     from robocrane.poses import pose_from_xyzrpy
@@ -207,11 +225,13 @@ def run_teleop_demo(model: str, out: str | Path, *, json_output: bool = False,
     start = pose_from_xyzrpy(*TELEOP_START) if crane.name == "nist-large" else None
     script = TELEOP_SCRIPT if crane.tools.get("pipe-flange") is not None else [
         e for e in TELEOP_SCRIPT if not (e[1] == "frame" and str(e[2]).startswith("tool"))]
+    if record is not None:
+        _io.claim(record, "overwrite" if force else "error")
     tr = simulate(crane, script, duration_s=duration_s, payload_mass=TELEOP_PAYLOAD_KG,
-                  start_pose=start)
+                  start_pose=start, record=record, record_force=force)
     out_dir = Path(out)
     out_dir.mkdir(parents=True, exist_ok=True)
-    png = out_dir / "teleop.png"
+    png, js = output_names(out_dir, ["teleop.png", "teleop.json"], force)
     _plot_teleop(crane, tr, png)
     s = tr.summary()
     force_mode = tr.mode == "force"
@@ -219,7 +239,7 @@ def run_teleop_demo(model: str, out: str | Path, *, json_output: bool = False,
     settled = force_mode & (tr.t > tr.t[force_mode][-1] - 1.5) if force_mode.any() else force_mode
     s.update(
         model=crane.name, payload_kg=TELEOP_PAYLOAD_KG, plot=str(png),
-        data=str(out_dir / "teleop.json"),
+        data=str(js), log=tr.log,
         force_setpoint_n=200.0,
         force_settled_mean_n=float(tr.force_z[settled].mean()) if settled.any() else None,
         modes=sorted(set(tr.mode.tolist())),
@@ -228,7 +248,7 @@ def run_teleop_demo(model: str, out: str | Path, *, json_output: bool = False,
                                     and tr.tensions.max() <= crane.cables.t_max_n),
         events=[f"{t:.2f} s: {e}" for t, e in tr.events],
     )
-    (out_dir / "teleop.json").write_text(json.dumps(s, indent=1))
+    _io.write_text(js, json.dumps(s, indent=1))
     ok = s["tensions_within_limits"] and not s["faults"] and s["final_mode"] == "stopped"
     if json_output:
         print(json.dumps(s))
@@ -245,7 +265,9 @@ def run_teleop_demo(model: str, out: str | Path, *, json_output: bool = False,
                   f"(set-point {s['force_setpoint_n']:.0f} N)")
         print(f"pose estimate within {s['max_estimate_error_m'] * 1000:.2f} mm of the plant; "
               f"control cycle median {s['cycle_median_us']:.0f} us, p99 {s['cycle_p99_us']:.0f} us")
-        print(f"plot: {png}\ndata: {out_dir / 'teleop.json'}")
+        print(f"plot: {png}\ndata: {js}")
+        if tr.log is not None:
+            print(f"session log: {tr.log['path']} ({tr.log['bytes'] / 1e6:.1f} MB)")
     return 0 if ok else 1
 
 
@@ -285,5 +307,5 @@ def _plot_teleop(crane: Crane, tr: Any, path: Path) -> None:
                 ax.axvspan(t[s0], t[s1], color="orange", alpha=0.12)
     axes[3].legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    _io.save_figure(fig, path, dpi=90)
     plt.close(fig)

@@ -32,6 +32,14 @@ re-run exactly::
 Each event has ``t_s`` and exactly one of ``button``, ``frame``, ``input``,
 ``dropout = true``, ``wrench``, ``fault = [kind, index(, counts)]``,
 ``clear_fault = [kind, index]``.
+
+The expectations (final pose, tracking over a window, the tool point during a
+tool-frame rotation, the contact force, an expected fault and its latency, a
+golden trace) are :mod:`robocrane.apps.expectations`. ``xfail = "reason"`` marks a
+scenario expected to fail today (the pytest plugin reports it XFAIL, or XPASS
+when it passes). Regression suites name their files ``*.scenario.toml``
+(:mod:`robocrane.apps.pytest_plugin` collects them); ``robocrane simulate`` runs
+any scenario file.
 """
 
 from __future__ import annotations
@@ -40,11 +48,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
+from robocrane import _io
+from robocrane.apps.expectations import Context, Expectation, parse_expectations
 from robocrane.config import Table, read_toml
 from robocrane.control.solvers import DEFAULT_SOLVER
-from robocrane.errors import ConfigError
+from robocrane.errors import ConfigError, RobocraneError
 from robocrane.poses import pose_from_xyzrpy
 
 
@@ -68,8 +76,11 @@ class Scenario:
     hw: str | None
     solver: str
     events: list[tuple[float, str, Any]]
-    expect: dict[str, Any] = field(default_factory=dict)
+    expect: list[Expectation] = field(default_factory=list)
     source: str = ""
+    description: str = ""
+    xfail: str | None = None
+    """Why the scenario is expected to fail today (None: it must pass)."""
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -88,7 +99,10 @@ def load_scenario(path: str | Path) -> Scenario:
     start = root.array("start_xyzrpy", (6,)) if root.has("start_xyzrpy") else None
     hw = root.string("hw") if root.has("hw") else None
     solver = root.string("solver", DEFAULT_SOLVER)
-    root.string("description", "")
+    description = root.string("description", "")
+    xfail = root.string("xfail") if root.has("xfail") else None
+    if xfail is not None and not xfail.strip():
+        raise root.fail("xfail", "give the reason the scenario fails today")
     events: list[tuple[float, str, Any]] = []
     for t in root.tables("events"):
         ts = t.number("t_s", nonnegative=True)
@@ -117,54 +131,63 @@ def load_scenario(path: str | Path) -> Scenario:
                 raise t.fail(kind, "must be [kind, index] or [kind, index, counts]")
             events.append((ts, kind.replace("_", "-"), v))
         t.finish()
-    expect: dict[str, Any] = {}
+    expect: list[Expectation] = []
     if root.has("expect"):
         et = root.table("expect")
-        for key in ("no_faults", "tensions_within_limits"):
-            if et.has(key):
-                expect[key] = et.boolean(key)
-        if et.has("final_mode"):
-            expect["final_mode"] = et.string("final_mode")
-        if et.has("min_margin_n"):
-            expect["min_margin_n"] = et.number("min_margin_n")
+        expect = parse_expectations(et)
         et.finish()
     root.finish()
     return Scenario(model, duration, mass, (float(com[0]), float(com[1]), float(com[2])), seed,
                     None if start is None else tuple(float(x) for x in start), hw, solver,
-                    events, expect, str(p))
+                    events, expect, str(p), description, xfail)
 
 
-def run_scenario(sc: Scenario) -> tuple[Any, dict[str, Any], list[str]]:
-    """Run it; returns ``(trace, summary, failed expectations)``."""
+def run_scenario(sc: Scenario, *, update_golden: bool = False, record: str | Path | None = None,
+                 record_force: bool = False) -> tuple[Any, dict[str, Any], list[str]]:
+    """Run it; returns ``(trace, summary, failed expectations)``.
+
+    Each failure is one line ``FILE: FIELD: what`` (the dotted field of ``[expect]``).
+    ``update_golden`` rewrites the golden trace instead of comparing with it (the
+    summary's ``notes`` say so); ``record`` writes a session log of the run.
+
+    Raises:
+        ScenarioError: the model, profile or timeline is unusable (before running).
+    """
     from robocrane.apps.simulate import simulate
+    from robocrane.control.settings import settings_from_profile
+    from robocrane.hwprofile import load_hw_profile
     from robocrane.model import load_crane
 
     crane = load_crane(sc.model)
     start = None if sc.start_xyzrpy is None else pose_from_xyzrpy(*sc.start_xyzrpy)
-    tr = simulate(crane, sc.events, duration_s=sc.duration_s, payload_mass=sc.payload_mass_kg,
-                  seed=sc.seed, payload_com=sc.payload_com_m, hw=sc.hw, solver=sc.solver,
-                  start_pose=start)
+    try:
+        tr = simulate(crane, sc.events, duration_s=sc.duration_s,
+                      payload_mass=sc.payload_mass_kg, seed=sc.seed,
+                      payload_com=sc.payload_com_m, hw=sc.hw, solver=sc.solver,
+                      start_pose=start, record=record, record_force=record_force)
+    except ConfigError:
+        raise
+    except RobocraneError as exc:  # a timeline the simulator refuses: name the file
+        raise ScenarioError(sc.source, "events", str(exc)) from None
     s = tr.summary()
     s["final_mode"] = str(tr.mode[-1])
     s["tensions_within_limits"] = bool(tr.tensions.min() >= crane.cables.t_min_n
                                        and tr.tensions.max() <= crane.cables.t_max_n)
     s["events"] = [f"{t:.3f} s: {e}" for t, e in tr.events]
+    profile = load_hw_profile() if sc.hw is None else load_hw_profile(sc.hw)
+    ctx = Context(tr, crane, sc, settings_from_profile(profile, crane), update_golden)
     failed = []
-    ex = sc.expect
-    if ex.get("no_faults") and s["faults"]:
-        failed.append(f"expected no faults, got {s['faults']}")
-    if ex.get("tensions_within_limits") and not s["tensions_within_limits"]:
-        failed.append("a tension left [t_min, t_max]")
-    if "final_mode" in ex and s["final_mode"] != ex["final_mode"]:
-        failed.append(f"expected final mode {ex['final_mode']!r}, got {s['final_mode']!r}")
-    if "min_margin_n" in ex and s["min_margin_n"] < ex["min_margin_n"]:
-        failed.append(f"smallest margin {s['min_margin_n']:.1f} N below {ex['min_margin_n']} N")
+    for e in sc.expect:
+        failed += [f"{sc.source}: {line}" for line in e.check(ctx)]
+    s["notes"] = ctx.notes
+    if tr.log is not None:
+        s["log"] = tr.log
     return tr, s, failed
 
 
 def save_trace(tr: Any, path: Path) -> None:
-    """Write the trace's arrays to an ``.npz`` (reload with ``numpy.load``)."""
-    np.savez_compressed(path, t=tr.t, pose=tr.pose, pose_estimate=tr.pose_estimate,
+    """Write the trace's arrays to an ``.npz`` atomically (reload with ``numpy.load``)."""
+    _io.save_npz(path, t=tr.t, pose=tr.pose, pose_estimate=tr.pose_estimate,
                         pose_cmd=tr.pose_cmd, lengths_cmd=tr.lengths_cmd,
                         lengths_meas=tr.lengths_meas, tensions=tr.tensions, force_z=tr.force_z,
                         mode=tr.mode, step_fraction=tr.status.step_fraction,

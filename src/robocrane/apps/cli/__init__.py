@@ -34,6 +34,7 @@ EXTENSIONS: tuple[str, ...] = (
     "robocrane.apps.cli.sim",
     "robocrane.apps.cli.devices",
     "robocrane.apps.cli.control",
+    "robocrane.apps.cli.logs",
 )
 
 
@@ -194,7 +195,8 @@ def _cmd_tensions(args: argparse.Namespace) -> int:
 def _cmd_demo(args: argparse.Namespace) -> int:
     from robocrane.apps.demo import run_demo
 
-    return run_demo(args.model, args.out, json_output=args.json, kind=args.kind)
+    return run_demo(args.model, args.out, json_output=args.json, kind=args.kind,
+                    record=args.record, force=args.force)
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -247,6 +249,10 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", default="out/demo", help="directory for the plot and data")
     sp.add_argument("--kind", choices=("teleop", "kinematics"), default="teleop",
                     help="teleop: simulated teleoperation (default); kinematics: IK/FK/tensions")
+    sp.add_argument("--record", default=None, metavar="FILE.mcap",
+                    help="write a session log of the teleoperation (MCAP)")
+    sp.add_argument("--force", action="store_true",
+                    help="replace earlier outputs (else new ones get a dated name)")
 
     sp = verb("bench", _cmd_bench, "run the benchmark suite (medians, p99, ratios)")
     sp.add_argument("suite", nargs="*", default=[], help="suites to run (default: all)")

@@ -10,16 +10,21 @@ from typing import Any
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
+    from robocrane import _io
     from robocrane.apps.scenario import load_scenario, run_scenario, save_trace
 
     sc = load_scenario(args.scenario)
-    tr, summary, failed = run_scenario(sc)
     out = Path(args.out) if args.out else None
+    if out is not None:  # (refused before the run, not after)
+        _io.claim_all([out / "trace.npz", out / "summary.json"], args.force)
+    if args.record is not None:
+        _io.claim(args.record, "overwrite" if args.force else "error")
+    tr, summary, failed = run_scenario(sc, update_golden=args.update_golden, record=args.record,
+                                       record_force=args.force)
     if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
         save_trace(tr, out / "trace.npz")
-        (out / "summary.json").write_text(json.dumps(summary, indent=1))
         summary["trace"] = str(out / "trace.npz")
+        _io.write_text(out / "summary.json", json.dumps(summary, indent=1))
     summary["passed"] = not failed
     summary["failed"] = failed
     if args.json:
@@ -31,20 +36,60 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         print(f"tensions {summary['min_tension_n']:.0f}..{summary['max_tension_n']:.0f} N, "
               f"smallest margin {summary['min_margin_n']:.0f} N, final mode "
               f"{summary['final_mode']}, cycle median {summary['cycle_median_us']:.0f} us")
+        for note in summary.get("notes", []):
+            print(note)
+        if summary.get("log"):
+            lg = summary["log"]
+            print(f"session log: {lg['path']} ({lg['bytes'] / 1e6:.2f} MB, dropped rows "
+                  f"{lg['dropped_rows']}, events {lg['dropped_events']})")
         for f in failed:
             print(f"FAILED: {f}")
         if not failed and sc.expect:
             print("all expectations met")
+        if sc.xfail:
+            print(f"(expected to fail today: {sc.xfail})")
     return 1 if failed else 0
 
 
 def _cmd_servo(args: argparse.Namespace) -> int:
-    """Drop-in servo mode: the controller runs on whatever devices the profile names."""
+    """Drop-in servo mode: the controller runs on whatever devices the profile names;
+    the session is recorded (``--record FILE``, by default a dated file under
+    :func:`robocrane.apps.log.session_dir`; ``--no-record`` turns it off)."""
+    import sys
+
+    from robocrane import _io
     from robocrane.apps.servo import open_controller, run_servo
 
-    _crane, profile, ctl = open_controller(args.model, args.hw, args.payload, args.solver)
-    return run_servo(ctl, profile, duration_s=args.duration, servo_on=args.servo_on,
-                     print_every_s=args.print_every, json_lines=args.json)
+    path = None
+    if not args.no_record:
+        from robocrane.apps.log import session_dir
+
+        path = Path(args.record) if args.record else _io.dated_path(session_dir() /
+                                                                    "servo.mcap")
+        _io.claim(path, "overwrite" if args.force else "error")
+    crane, profile, ctl = open_controller(args.model, args.hw, args.payload, args.solver)
+    rec = None
+    run_ctl: Any = ctl
+    if path is not None:
+        from robocrane.apps.log.meta import session_metadata
+        from robocrane.apps.log.recorder import RecordedController, SessionRecorder
+
+        meta = session_metadata(kind="servo", crane=crane, profile=profile,
+                                settings=ctl.settings, payload_mass=args.payload,
+                                payload_com=(0.0, 0.0, 0.0), solver=args.solver,
+                                duration_s=args.duration)
+        rec = SessionRecorder(path, ctl, kind="servo", metadata=meta, force=args.force)
+        run_ctl = RecordedController(ctl, rec, source="servo")
+        print(f"robocrane servo: recording the session to {path}", file=sys.stderr)
+    try:
+        return run_servo(run_ctl, profile, duration_s=args.duration, servo_on=args.servo_on,
+                         print_every_s=args.print_every, json_lines=args.json)
+    finally:
+        if rec is not None:
+            r = rec.close()
+            print(f"robocrane servo: session log {r.path}: {r.cycles} cycles, "
+                  f"{r.bytes / 1e6:.1f} MB, dropped {r.dropped_rows} rows and "
+                  f"{r.dropped_events} events", file=sys.stderr)
 
 
 def _cmd_friction(args: argparse.Namespace) -> int:
@@ -80,6 +125,12 @@ def register(sub: Any) -> None:
                         description="run a scenario file (TOML) on the simulated crane")
     sp.add_argument("scenario")
     sp.add_argument("--out", default=None, help="directory for trace.npz and summary.json")
+    sp.add_argument("--record", default=None, metavar="FILE.mcap",
+                    help="write a session log of the run (MCAP)")
+    sp.add_argument("--update-golden", action="store_true",
+                    help="rewrite the scenario's golden trace instead of comparing with it")
+    sp.add_argument("--force", action="store_true",
+                    help="replace existing outputs (--out files, --record file)")
     sp.add_argument("--json", action="store_true")
     sp.set_defaults(func=_cmd_simulate)
 
@@ -101,6 +152,13 @@ def register(sub: Any) -> None:
                             help="turn the servo on at start (else wait for the operator)")
             sp.add_argument("--print-every", type=float, default=1.0, metavar="S",
                             help="status line period (default 1 s)")
+            sp.add_argument("--record", default=None, metavar="FILE.mcap",
+                            help="session log file (default: out/sessions/servo-DATE.mcap, "
+                                 "or under $ROBOCRANE_SESSION_DIR)")
+            sp.add_argument("--no-record", action="store_true",
+                            help="do not record the session")
+            sp.add_argument("--force", action="store_true",
+                            help="replace an existing --record file")
         else:
             sp.add_argument("--write", action="store_true",
                             help="write the result into the profile's [calibration]")
