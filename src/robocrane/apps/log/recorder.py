@@ -168,6 +168,7 @@ class SessionRecorder:
 
         self.path = _io.claim(path, "overwrite" if force else "error")
         self.part = self.path.with_name(self.path.name + ".part")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
         self.ctl = ctl
         self.on_full = on_full
         self.capacity = cap = int(capacity)
