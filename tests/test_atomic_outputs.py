@@ -131,7 +131,7 @@ def test_sigkill_during_study_writes_never_truncates_the_result(tmp_path: Path) 
         json.loads((out / "w.json").read_text())
         seen.add(n)
         leftovers = [p.name for p in out.iterdir() if p.name not in ("w.npz", "w.json")]
-        assert all(p.startswith((".w.part-")) for p in leftovers)
+        assert all(p.startswith(".w.part-") for p in leftovers)
 
     _kill_at_random(STUDY_WRITER, str(out), check, tmp_path)
     assert len(seen) >= 1

@@ -103,11 +103,13 @@ def test_scenario_test_runs_a_directory_and_prints_a_table(
 @pytest.mark.parametrize("expect, field", [
     ('[expect.final_pose]\nxyzrpy = [0.0, 0.0]\ntol_m = 0.01', "expect.final_pose.xyzrpy"),
     ('[expect.final_pose]\nxyzrpy = [0, 0, 3, 0, 0, 0]', "expect.final_pose.tol_m"),
-    ('[[expect.tracking]]\nfrom_s = 2.0\nto_s = 1.0\nmax_error_m = 0.01', "expect.tracking[0].to_s"),
+    ('[[expect.tracking]]\nfrom_s = 2.0\nto_s = 1.0\nmax_error_m = 0.01',
+     "expect.tracking[0].to_s"),
     ('[[expect.contact_force]]\nat_s = 1.0\ntol_n = 1.0\ntol_pct = 2.0',
      "expect.contact_force[0].tol_pct"),
     ('[expect.fault]\nkind = "gremlins"\nwithin_s = 0.1', "expect.fault.kind"),
-    ('[expect.golden]\nfile = "x.npz"\ntolerance = { colour = 1.0 }', "expect.golden.tolerance.colour"),
+    ('[expect.golden]\nfile = "x.npz"\ntolerance = { colour = 1.0 }',
+     "expect.golden.tolerance.colour"),
     ('[[expect.tool_point]]\ntool = "pipe-flange"\nfrom_s = 0.0\nto_s = 1.0\ntol_m = 0.01\n'
      'extra = 1', "expect.tool_point[0].extra"),
     ('colour = 1', "expect.colour"),

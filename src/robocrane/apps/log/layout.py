@@ -21,8 +21,11 @@ from typing import Any
 
 import numpy as np
 
-H_WRITTEN, H_READ, H_DROPPED, H_READY, H_DROPPED_EVENTS = range(5)
-HEADER_SLOTS = 8
+H_WRITTEN, H_DROPPED, H_DROPPED_EVENTS, H_READY = range(4)
+H_READ = 8
+"""(The writer's counter sits on its own cache line: no line bounces between the cycle's
+stores and the writer's.)"""
+HEADER_SLOTS = 16
 """int64 header slots before the rows (the rest spare)."""
 
 

@@ -34,11 +34,11 @@ import json
 import math
 import mmap
 import os
+import struct
 import subprocess
 import sys
 import tempfile
 import time
-from array import array
 from collections.abc import Callable
 from operator import attrgetter
 from pathlib import Path
@@ -243,12 +243,23 @@ class SessionRecorder:
         self._hdr = memoryview(self._mm).cast("B")[: 8 * HEADER_SLOTS].cast("q")
         self._mv = memoryview(self._mm).cast("B")[8 * HEADER_SLOTS:].cast("d")
         self.rows = np.frombuffer(self._mm, np.float64, cap * w, 8 * HEADER_SLOTS).reshape(cap, w)
+        self.rows[:] = -1.0  # (touch every page now: no page fault in the cycle)
         self._gviews = [self.rows[i, g0:self._gather[1]] for i in range(cap)]
         self._flat = self._state_flat(ctl)
+        self._row_bytes0 = 8 * HEADER_SLOTS
+        s0, s1 = self._scalars
+        self._scalars_b = 8 * s0
+        self._pack_scalars = struct.Struct(f"={s1 - s0}d").pack_into
+        assert lay["operator.stale"].offset == self._op_t + 1 \
+            and lay["operator.buttons"].offset == self._op_t + 2
+        self._pack_op = struct.Struct("=3d").pack_into
+        self._pack_head = struct.Struct("=3d").pack_into  # cycle, wall_s, log_cost_s
+        self._array_cache: list[tuple[Any, Any]] = [(None, None)] * len(self._array_slots)
+        self._last_reading: Any = None
+        self._axes_src: Any = None
         self._last_fault: Any = None
         self._last_fault_id = 0.0
         self._strings: dict[str, int] = {"": 0}
-        self._buttons_key: Any = None
         self._buttons_mask = 0.0
         self._mode_events_seen = len(ctl.mode.events)
         self._last_cost = 0.0
@@ -333,36 +344,39 @@ class SessionRecorder:
                 self.n = n + 1
                 return
         k = n % cap
-        w = self.width
-        base = k * w
+        base = k * self.width
         mv = self._mv
-        if self._idx is not None and self._flat is not None:
-            np.take(self._flat, self._idx, out=self._gviews[k])
+        mm = self._mm
+        rb = self._row_bytes0 + 8 * base
+        flat, idx = self._flat, self._idx
+        if idx is not None and flat is not None:
+            np.take(flat, idx, out=self._gviews[k], mode="clip")
         else:
             self._copy_views(k)
-        s0, s1 = self._scalars
-        mv[base + s0:base + s1] = array("d", self._get_scalars(st))
+        self._pack_scalars(mm, rb + self._scalars_b, *self._get_scalars(st))
         for slot, name in zip(self._str_slots, self._str_names, strict=True):
             text = getattr(st, name)
             if text is not self._last_fault:
                 self._last_fault = text
                 self._last_fault_id = float(self._intern(text))
             mv[base + slot] = self._last_fault_id
-        for name, f in self._array_slots:
+        for i, (name, f) in enumerate(self._array_slots):
             a = getattr(st, name)
-            try:
-                mv[base + f.offset:base + f.offset + f.size] = a.data
-            except (TypeError, ValueError):
+            src = self._array_cache[i]
+            if src[0] is not a:
+                src = self._array_cache[i] = (a, _as_source(a))
+            if src[1] is not None:
+                mv[base + f.offset:base + f.offset + f.size] = src[1]
+            else:
                 self.rows[k, f.offset:f.offset + f.size] = np.ravel(a)
         r = self.tap.last
-        mv[base + self._op_axes:base + self._op_axes + 6] = r.axes.data
-        mv[base + self._op_t] = r.t_s
-        mv[base + self._op_stale] = r.stale
-        b = r.buttons
-        if b is not self._buttons_key:
-            self._buttons_key = b
+        if r is not self._last_reading:
+            self._last_reading = r
+            self._axes_src = r.axes.data
+            b = r.buttons
             self._buttons_mask = float(sum(1 << (i - 1) for i in b if 1 <= i <= 52))
-        mv[base + self._op_buttons] = self._buttons_mask
+        mv[base + self._op_axes:base + self._op_axes + 6] = self._axes_src
+        self._pack_op(mm, rb + 8 * self._op_t, r.t_s, r.stale, self._buttons_mask)
         if self._op_raw >= 0 and self.tap.raw is not None:
             self.rows[k, self._op_raw:self._op_raw + 6] = self.tap.raw()
         if self._true_pose >= 0:
@@ -377,9 +391,7 @@ class SessionRecorder:
             for t, text in events[self._mode_events_seen:]:
                 self._send({"e": "mode", "cycle": n, "t_s": t, "text": str(text)})
             self._mode_events_seen = len(events)
-        mv[base + 1] = t0
-        mv[base + 2] = self._last_cost
-        mv[base] = n
+        self._pack_head(mm, rb, n, t0, self._last_cost)
         hdr[H_WRITTEN] = n + 1
         self.n = n + 1
         self._last_cost = _perf() - t0
@@ -504,6 +516,14 @@ class RecordedController:
 
     def __setattr__(self, name: str, value: Any) -> None:
         setattr(self._ctl, name, value)
+
+
+def _as_source(a: Any) -> Any:
+    """A memoryview to copy ``a`` from (a contiguous float64 vector), else None."""
+    if isinstance(a, np.ndarray) and a.dtype == np.float64 and a.ndim == 1 \
+            and a.flags.c_contiguous:
+        return a.data
+    return None
 
 
 def _json_default(o: Any) -> Any:
