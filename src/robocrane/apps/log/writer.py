@@ -48,6 +48,8 @@ from robocrane.apps.log.layout import (
 from robocrane.apps.log.schemas import WELL_KNOWN, infer_schema
 
 BATCH_ROWS = 200
+WRITER_NICE = 10
+"""The writer runs at a lower priority than the session it records."""
 IDLE_SLEEP_S = 0.004
 
 
@@ -291,6 +293,8 @@ class Session:
 
 def main() -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    with contextlib.suppress(OSError):
+        os.nice(WRITER_NICE)  # the control loop wins when the cores are busy
     started = time.monotonic()
     stdin = sys.stdin.buffer
     cfg = json.loads(stdin.readline())
