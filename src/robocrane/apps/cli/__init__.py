@@ -35,6 +35,7 @@ EXTENSIONS: tuple[str, ...] = (
     "robocrane.apps.cli.devices",
     "robocrane.apps.cli.control",
     "robocrane.apps.cli.cache",
+    "robocrane.apps.cli.logs",
 )
 
 
@@ -195,7 +196,8 @@ def _cmd_tensions(args: argparse.Namespace) -> int:
 def _cmd_demo(args: argparse.Namespace) -> int:
     from robocrane.apps.demo import run_demo
 
-    return run_demo(args.model, args.out, json_output=args.json, kind=args.kind)
+    return run_demo(args.model, args.out, json_output=args.json, kind=args.kind,
+                    record=args.record, force=args.force)
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -248,6 +250,10 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", default="out/demo", help="directory for the plot and data")
     sp.add_argument("--kind", choices=("teleop", "kinematics"), default="teleop",
                     help="teleop: simulated teleoperation (default); kinematics: IK/FK/tensions")
+    sp.add_argument("--record", default=None, metavar="FILE.mcap",
+                    help="write a session log of the teleoperation (MCAP)")
+    sp.add_argument("--force", action="store_true",
+                    help="replace earlier outputs (else new ones get a dated name)")
 
     sp = verb("bench", _cmd_bench, "run the benchmark suite (medians, p99, ratios)")
     sp.add_argument("suite", nargs="*", default=[], help="suites to run (default: all)")
