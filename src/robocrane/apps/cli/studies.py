@@ -30,8 +30,8 @@ class StudyUsageError(RobocraneError):
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from robocrane.progress import progress_bar
     from robocrane._io import claim_all
+    from robocrane.progress import progress_bar
     from robocrane.studies.engines import make_engine
     from robocrane.studies.output import json_ready, write_outputs
     from robocrane.studies.runner import run_study
