@@ -38,6 +38,7 @@ each starting with the dotted field it came from)::
     kind = "drive-fault"             # a sim fault kind, or "stale-input" (an input dropout)
     within_s = 0.1                   # after the first injection (dropout) of that kind
     max_motion_after_m = 0.02        # (optional) how far the platform moves after detection
+    max_tension_after_n = 8000.0     # (optional) the largest true tension after detection
     reason = "drive fault"           # (optional) a substring of the fault's reason
 
     [expect.golden]                  # a stored trace beside the scenario
@@ -320,13 +321,16 @@ class ExpectedFault(Expectation):
     within_s: float = 0.0
     max_motion_after_m: float | None = None
     reason: str | None = None
+    max_tension_after_n: float | None = None
 
     @classmethod
     def parse(cls, t: Table) -> ExpectedFault:
         return cls(t.string("kind", choices=FAULT_KINDS), t.number("within_s", positive=True),
                    t.number("max_motion_after_m", positive=True)
                    if t.has("max_motion_after_m") else None,
-                   t.string("reason") if t.has("reason") else None)
+                   t.string("reason") if t.has("reason") else None,
+                   t.number("max_tension_after_n", positive=True)
+                   if t.has("max_tension_after_n") else None)
 
     def _injected_at(self, ctx: Context) -> float | None:
         for t, kind, value in ctx.scenario.events:
@@ -370,6 +374,11 @@ class ExpectedFault(Expectation):
                 out.append(f"{self.where}: the platform moved {moved * 1000:.1f} mm after the "
                            f"detection at {tr.t[k]:.3f} s, limit "
                            f"{self.max_motion_after_m * 1000:g} mm")
+        if self.max_tension_after_n is not None:
+            worst = float(tr.tensions[k:].max())
+            if worst > self.max_tension_after_n:
+                out.append(f"{self.where}: a true tension reached {worst:.0f} N after the "
+                           f"detection, limit {self.max_tension_after_n:g} N")
         return out
 
 

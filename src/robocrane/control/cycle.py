@@ -197,6 +197,7 @@ class Cycle:
         self._sense_stage = sense.sense_stage  # (takes the devices' arrays: dispatched)
         self._supervise_stage = supervise.supervise_stage  # (the drives' flags: dispatched)
         self._reset_supervision = entry_point(supervise.reset_supervision, arr)
+        self._reset_tracking = entry_point(supervise.reset_tracking, arr)
         self._sup = pk.record("sup")
 
     # -- the stages, in order ------------------------------------------------------------
@@ -348,6 +349,7 @@ class Cycle:
         self.lspeed_prev[:] = -(w.T @ self.xi_prev)
         self.lspeed_cmd[:] = self.lspeed_prev
         self.laccel_cmd[:] = 0.0
+        self._reset_tracking(self.pack.array)  # (the set-points jump here, the drums do not)
 
     def load_kernels(self, calls: tuple[tuple[Any, tuple[Any, ...]], ...]) -> None:
         """Load (or compile) the given kernels for the given arguments now: numba loads

@@ -39,35 +39,47 @@ def settings_dict(settings: Any) -> dict[str, Any]:
 def settings_from_dict(data: dict[str, Any], overrides: dict[str, Any] | None = None) -> Any:
     """:class:`ControllerSettings` from :func:`settings_dict` data; fields this version no
     longer has are ignored, new ones take their defaults. ``overrides``: ``{"name":
-    value}`` or ``{"qp.name": value}`` applied on top.
+    value}`` or, for a nested record, ``{"qp.name": value}`` / ``{"supervision.name":
+    value}``, applied on top.
 
     Raises:
         RobocraneError: an override names no setting.
     """
-    from robocrane.control.settings import ControllerSettings, QPWeights
+    from robocrane.control.settings import ControllerSettings
 
-    names = {f.name for f in dataclasses.fields(ControllerSettings)}
-    qp_names = {f.name for f in dataclasses.fields(QPWeights)}
-    kw = {k: v for k, v in data.items() if k in names}
-    qp = {k: v for k, v in dict(kw.pop("qp", {}) or {}).items() if k in qp_names}
-    for key, value in (overrides or {}).items():
-        if key.startswith("qp."):
-            if key[3:] not in qp_names:
-                raise RobocraneError(f"--set {key}: no such QP weight "
-                                     f"({', '.join(sorted(qp_names))})")
-            qp[key[3:]] = value
-        elif key in names and key != "qp":
-            kw[key] = value
-        else:
-            raise RobocraneError(f"--set {key}: no such controller setting")
-    if "buttons" in kw:
-        kw["buttons"] = {int(k): str(v) for k, v in kw["buttons"].items()}
-    for key in ("friction_coulomb_nm", "friction_viscous_nm_s"):
-        if kw.get(key) is not None:
-            kw[key] = tuple(float(x) for x in kw[key])
-    if "tracking" in qp:
-        qp["tracking"] = tuple(float(x) for x in qp["tracking"])
-    return ControllerSettings(**kw, qp=QPWeights(**qp))
+    return _build(ControllerSettings, dict(data), overrides or {}, "")
+
+
+def _build(cls: Any, data: dict[str, Any], overrides: dict[str, Any], prefix: str) -> Any:
+    """A dataclass ``cls`` from ``data`` (nested dataclasses from nested dicts, lists as
+    tuples where the default is a tuple), with the dotted ``overrides`` under ``prefix``."""
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for key in overrides:
+        if key.startswith(prefix):
+            head = key[len(prefix):].split(".", 1)[0]
+            if head not in fields:
+                where = f"{prefix.rstrip('.')} " if prefix else ""
+                raise RobocraneError(f"--set {key}: no such {where}setting "
+                                     f"({', '.join(sorted(fields))})")
+    kw: dict[str, Any] = {}
+    for name, f in fields.items():
+        default = (f.default_factory() if f.default_factory is not dataclasses.MISSING
+                   else f.default)
+        value = data.get(name, dataclasses.MISSING)
+        if dataclasses.is_dataclass(default):
+            sub = value if isinstance(value, dict) else {}
+            kw[name] = _build(type(default), sub, overrides, f"{prefix}{name}.")
+            continue
+        if f"{prefix}{name}" in overrides:
+            value = overrides[f"{prefix}{name}"]
+        if value is dataclasses.MISSING:
+            continue
+        if isinstance(default, tuple) or (name.startswith("friction_") and value is not None):
+            value = tuple(float(x) for x in value)
+        if name == "buttons":
+            value = {int(k): str(v) for k, v in value.items()}
+        kw[name] = value
+    return cls(**kw)
 
 
 def session_metadata(*, kind: str, crane: Any, profile: Any, settings: Any,

@@ -212,18 +212,28 @@ def supervise_stage(state, saturated, setpoint, drives_follow):  # pragma: no co
 
 
 @kernel(error_model="python")
-def reset_supervision(state):  # pragma: no cover - compiled
-    """Start the checks afresh (servo on): counters empty, the encoders' and set-points'
-    last values the current ones."""
+def reset_tracking(state):  # pragma: no cover - compiled
+    """The set-points start afresh (servo on, back from the torque path): the encoders'
+    and set-points' last values the current ones, their counters empty."""
     s = state[0]
     sup = s.sup
-    sup.cycles = 0
-    sup.payload_n = 0
     for i in range(6):
         sup.prev_counts[i] = s.meas.counts[i]
         sup.prev_setpoint[i] = s.cmd.lengths[i]
         sup.stuck_acc[i] = 0.0
         sup.div_n[i] = 0
+
+
+@kernel(error_model="python")
+def reset_supervision(state):  # pragma: no cover - compiled
+    """Start the checks afresh (servo on): :func:`reset_tracking` and every counter
+    empty."""
+    reset_tracking(state)
+    s = state[0]
+    sup = s.sup
+    sup.cycles = 0
+    sup.payload_n = 0
+    for i in range(6):
         sup.sat_n[i] = 0
         sup.slack_n[i] = 0
         sup.disagree_n[i] = 0
