@@ -67,6 +67,18 @@ class WinchSpec:
     coulomb_friction_nm: FloatArray
     viscous_friction_nm_s: FloatArray
 
+    def holding_margin(self, t_max_n: float) -> FloatArray:
+        """Per winch, how much torque is left beyond holding ``t_max_n`` against its
+        Coulomb friction, as a share of that holding torque: ``τ_lim / ((r/N)·t_max + τ_c)
+        − 1`` (the dynamic margin: accelerations, a bounce, the servo's own swing)."""
+        hold = self.drum_radius_m / self.gear_ratio * t_max_n + self.coulomb_friction_nm
+        return np.asarray(self.torque_limit_nm / hold - 1.0, dtype=np.float64)
+
+
+DYNAMIC_TORQUE_MARGIN = 0.5
+"""The least dynamic torque margin (:meth:`WinchSpec.holding_margin`) a model should have:
+``robocrane check`` warns below it."""
+
 
 @dataclass(frozen=True, eq=False)
 class EncoderSpec:

@@ -30,20 +30,40 @@ def large() -> Crane:
 
 
 def test_force_control_touch_down_settles_without_bouncing(large: Crane) -> None:
-    """Touching down on the work table: the reading settles at the set-point within 5%
-    and, once in contact, the plate never leaves the table again."""
+    """Touching down on the work table at the default approach speed (rate 1): the
+    contact overshoots the set-point by at most 10 %, the force stays within ±2 % from
+    1 s after the contact on, the plate never leaves the table again, and a set-point
+    changed at run time is taken up as fast."""
     setpoint = 200.0
-    tr = simulate(large, [(0.0, "button", "servo"), (0.2, "button", 6)], duration_s=9.0,
-                  payload_mass=100.0, start_pose=pose_from_xyzrpy(0.6, -0.3, 4.75))
+    tr = simulate(large, [(0.0, "button", "servo"), (0.0, "button", "rate:1"),
+                          (0.2, "button", 6), (5.0, "button", "force-setpoint:300")],
+                  duration_s=7.0, payload_mass=100.0, start_pose=pose_from_xyzrpy(0.6, -0.3, 4.82))
     f = tr.force_z
-    contact = int(np.argmax(f > 5.0))
+    contact = int(np.argmax(f > 10.0))
     assert contact > 0, "never touched"
     assert (tr.mode[300:] == "force").all()
     assert f[contact:].min() > 0.0  # no bounce: contact is kept
-    tail = f[-1000:]
-    assert abs(tail.mean() - setpoint) < 0.05 * setpoint
-    assert np.ptp(tail) < 0.05 * setpoint
+    k5 = int(5.0 / 0.001)
+    assert f[contact:k5].max() <= 1.10 * setpoint
+    settled = f[contact + 1000:k5]
+    assert np.abs(settled - setpoint).max() <= 0.02 * setpoint
+    after = f[k5 + 1000:]
+    assert np.abs(after - 300.0).max() <= 0.02 * 300.0  # the new set-point, within 1 s
+    assert f[k5:].max() <= 1.10 * 300.0
     assert tr.tensions.min() > large.cables.t_min_n
+
+
+def test_force_mode_approaches_at_the_rate_and_stops_at_rate_zero(large: Crane) -> None:
+    """In free space the force mode's guarded approach moves along platform Z at the
+    rate times the approach speed; at rate zero it stands (button 1 stops it)."""
+    tr = simulate(large, [(0.0, "button", "servo"), (0.0, "button", "rate:0.5"),
+                          (0.1, "button", 6), (1.5, "button", 1)],
+                  duration_s=3.0, payload_mass=100.0)
+    z = tr.pose_cmd[:, 2, 3]
+    v = (z[int(1.4 / 0.001)] - z[int(1.0 / 0.001)]) / 0.4
+    assert v == pytest.approx(0.5 * 0.02, rel=0.02)  # rate · force_approach_speed_m_s
+    assert np.ptp(z[int(2.2 / 0.001):]) < 1e-6  # stopped (within the deceleration)
+    assert (tr.mode[200:] == "force").all()
 
 
 def test_stiffness_mode_displacement_is_k_inverse_f(large: Crane) -> None:

@@ -24,26 +24,31 @@ PROPERTIES = {
     Mode.RATE: ("setpoint", "operator", False, False, False),
     Mode.FORCE: ("setpoint", "operator", False, True, False),
     Mode.STIFFNESS: ("torque", "operator", False, False, False),
-    Mode.HOME: ("setpoint", "home", False, False, False),
+    Mode.HOME: ("setpoint", "target", False, False, False),
     Mode.STOPPED: ("idle", "none", True, False, True),
     Mode.FAULT: ("idle", "none", True, False, False),
+    Mode.GOTO: ("setpoint", "target", False, False, False),
 }
 
-OF, R, F, S, H, X, E = (Mode.OFF, Mode.RATE, Mode.FORCE, Mode.STIFFNESS, Mode.HOME,
-                        Mode.STOPPED, Mode.FAULT)
-# command -> the mode it leads to from (OFF, RATE, FORCE, STIFFNESS, HOME, STOPPED, FAULT);
-# None: refused (the mode stays)
+OF, R, F, S, H, X, E, G = (Mode.OFF, Mode.RATE, Mode.FORCE, Mode.STIFFNESS, Mode.HOME,
+                           Mode.STOPPED, Mode.FAULT, Mode.GOTO)
+# command -> the mode it leads to from (OFF, RATE, FORCE, STIFFNESS, HOME, STOPPED, FAULT,
+# GOTO); None: refused (the mode stays)
 TRANSITIONS = {
-    "servo": (R, R, F, S, R, None, None),
-    "servo-off": (OF, OF, OF, OF, OF, None, None),
-    "force": (None, F, R, F, F, None, None),
-    "stiffness": (None, S, S, R, S, None, None),
-    "home": (None, H, H, H, H, None, None),
-    "stop": (X, X, X, X, X, None, None),
-    "reset": (None, None, None, None, None, OF, OF),
-    "rate-up": (OF, R, F, S, H, None, None),
-    "frame:platform": (OF, R, F, S, H, None, None),
-    "translate-one-axis": (OF, R, F, S, H, None, None),
+    "servo": (R, R, F, S, R, None, None, R),
+    "servo-off": (OF, OF, OF, OF, OF, None, None, OF),
+    "force": (None, F, R, F, F, None, None, F),
+    "stiffness": (None, S, S, R, S, None, None, S),
+    "home": (None, H, H, H, H, None, None, H),
+    "goto:0.1,0,3,0,0,0": (None, G, G, G, G, None, None, G),
+    "stop": (X, X, X, X, X, None, None, X),
+    "reset": (None, None, None, None, None, OF, OF, None),
+    "rate-up": (OF, R, F, S, H, None, None, G),
+    "rate:0.3": (OF, R, F, S, H, None, None, G),
+    "force-setpoint:150": (OF, R, F, S, H, None, None, G),
+    "stiffness-gains:1e4,5e3": (OF, R, F, S, H, None, None, G),
+    "frame:platform": (OF, R, F, S, H, None, None, G),
+    "translate-one-axis": (OF, R, F, S, H, None, None, G),
 }
 
 
@@ -69,15 +74,38 @@ def test_every_command_from_every_mode(name: str) -> None:
 def test_the_command_list_is_complete_and_parses() -> None:
     names = {c.name for c in COMMANDS}
     mode_commands = {c.name for c in COMMANDS if c.kind == "mode"}
-    assert mode_commands <= set(TRANSITIONS)
+    assert mode_commands <= {name.split(":")[0] for name in TRANSITIONS}
     for c in COMMANDS:
-        written = f"{c.name}:platform" if c.takes_argument else c.name
+        written = _written(c)
         assert valid_command(written) and parse_command(written) is not None
     assert set(DEFAULT_BUTTONS.values()) <= names
-    for bad in ("fly", "frame", "frame:sideways", "servo:now", "", "reset:x"):
+    for bad in ("fly", "frame", "frame:sideways", "servo:now", "", "reset:x", "goto",
+                "goto:1,2,3", "goto:1,2,3,4,5,nan", "rate:fast", "rate:", "force-setpoint:1,2",
+                "stiffness-gains:1e4"):
         assert not valid_command(bad), bad
     with pytest.raises(RobocraneError, match="unknown command"):
         ModeState().command("fly")
+
+
+def _written(c):  # type: ignore[no-untyped-def]
+    """A valid way to write command ``c``."""
+    return {"frame": "frame:platform", "goto": "goto:0,0,3,0,0,0", "rate": "rate:0.5",
+            "force-setpoint": "force-setpoint:150",
+            "stiffness-gains": "stiffness-gains:1e4,1e4"}.get(c.name, c.name)
+
+
+def test_parameters_within_their_limits() -> None:
+    ms = ModeState(mode=Mode.RATE)
+    assert ms.command("rate:0.25") and ms.rate == 0.25
+    assert not ms.command("rate:1.5") and "not within [0, 1]" in ms.refusal and ms.rate == 0.25
+    assert ms.command("force-setpoint:350") and ms.force_setpoint_n == 350.0
+    assert not ms.command("force-setpoint:-1") and ms.force_setpoint_n == 350.0
+    assert ms.command("stiffness-gains:5e4,3e4")
+    assert (ms.stiffness_n_m, ms.stiffness_nm_rad) == (5e4, 3e4)
+    assert not ms.command("stiffness-gains:0,3e4") and ms.refusal
+    assert ms.command("goto:0.1,0.2,3,0,0,0.1") and ms.mode == Mode.GOTO
+    assert ms.goal_xyzrpy == (0.1, 0.2, 3.0, 0.0, 0.0, 0.1)
+    assert not ModeState().command("goto:0,0,3,0,0,0")  # not from off: servo first
 
 
 def test_rate_and_frames() -> None:
@@ -109,7 +137,7 @@ def test_one_command_list_serves_buttons_profiles_settings_and_scripts() -> None
         import tomllib
 
         data = tomllib.load(f)
-    written = [f"{c.name}:platform" if c.takes_argument else c.name for c in COMMANDS]
+    written = [_written(c) for c in COMMANDS]
     data["buttons"] = {str(i + 1): name for i, name in enumerate(written)}
     profile = load_hw_profile_data(data, "hw/all-buttons.toml")
     assert list(profile.buttons.values()) == written

@@ -52,6 +52,8 @@ from robocrane.control.modes import (
     MODE_NAMES,
     Mode,
     ModeState,
+    numbers,
+    valid_command,
 )
 from robocrane.control.settings import ControllerSettings
 from robocrane.control.solvers import DEFAULT_SOLVER, QPSolver, SolverProfile, make_solver
@@ -67,6 +69,7 @@ from robocrane.devices.interfaces import (
     WinchDrives,
 )
 from robocrane.errors import RobocraneError
+from robocrane.poses import pose_from_xyzrpy
 
 FloatArray = NDArray[np.float64]
 
@@ -84,7 +87,7 @@ STAGES = ("sense", "estimate", "supervise", "decide", "shape", "qp", "check", "o
 (T_SENSE, T_ESTIMATE, T_SUPERVISE, T_DECIDE, T_SHAPE, T_QP, T_CHECK, T_OUTPUT,
  T_TOTAL) = range(len(STAGES))
 
-BRAKE_ON = frozenset({supervise.SUP_STUCK, supervise.SUP_DIVERGENCE})
+BRAKE_ON = frozenset({supervise.SUP_STUCK, supervise.SUP_DIVERGENCE, supervise.SUP_DISAGREE})
 """Supervision faults that stop the winches with their brakes, not a profiled halt."""
 
 _perf_counter = time.perf_counter
@@ -189,6 +192,10 @@ class Controller:
             raise RobocraneError("the crane model lacks limits, winches or encoders")
         if not (math.isfinite(payload_mass) and payload_mass >= 0.0):
             raise RobocraneError(f"payload mass must be finite and >= 0, got {payload_mass}")
+        if payload_mass > crane.payload.max_mass_kg:
+            raise RobocraneError(
+                f"payload {payload_mass:g} kg is above the rating of model {crane.name!r} "
+                f"({crane.payload.max_mass_kg:g} kg, payload.max_mass_kg)")
         if s.output == "torque" and devices.torque is None:
             raise RobocraneError("output 'torque' needs a torque output device")
         if devices.force_channel is not None and devices.analog is None:
@@ -211,7 +218,15 @@ class Controller:
         self.torque = TorquePaths(c, s, payload_mass)
         c.load_kernels(self.torque.kernel_calls())
         self.tools = tuple(sorted(crane.tools))
+        self.force_law = decide.ForceLaw(s.force_gain(crane), s.force_integral_s,
+                                         s.force_approach_speed_m_s, s.force_speed_m_s,
+                                         self.dt)
+        self.goal = np.array(crane.home)
+        """The target pose of the go-to move (home: the model's home pose)."""
         self.mode = ModeState(rate=s.rate, rate_step=s.rate_step,
+                              force_setpoint_n=s.force_setpoint_n,
+                              stiffness_n_m=s.stiffness_n_m, stiffness_nm_rad=s.stiffness_nm_rad,
+                              force_range_n=s.force_range_n,
                               tool=self.tools[0] if self.tools else "")
         # the state the rest of the project reads (views of the cycle's state)
         self.qp = c.qp
@@ -284,18 +299,39 @@ class Controller:
         self._started = True
 
     def command(self, name: str) -> bool:
-        """Apply a mode command now (front panel, scripts); returns whether it took effect.
+        """Apply a command now (buttons, the front panel, ``robocrane ctl``, scripts);
+        returns whether it took effect (:attr:`refusal` says why not).
+
+        A go-to target (``goto:X,Y,Z,RX,RY,RZ``) is refused unless it is in the crane's
+        workspace: its exact tensions within the limits with the controller's payload,
+        every attachment point below the upper plane by the safety distance.
 
         Raises:
             RobocraneError: an unknown command name.
         """
         before = self.mode.mode
+        if name.startswith("goto:") and valid_command(name):
+            reason = self.unreachable(pose_from_xyzrpy(*numbers(name[5:], 6) or ()))
+            if reason:
+                self.mode.refusal = f"{name}: {reason}"
+                return False
         ok = self.mode.command(name, self.devices.clock.now(), self.tools)
         if ok and name == "reset":
             self.devices.drives.reset_faults()
         if ok:
             self._on_mode_change(before)
         return ok
+
+    @property
+    def refusal(self) -> str:
+        """Why the last command was refused ("" when it took effect)."""
+        return self.mode.refusal
+
+    def unreachable(self, pose: FloatArray) -> str:
+        """Why the platform cannot be commanded to ``pose`` ("" when it can): its exact
+        tensions with the controller's payload, the upper plane's safety distance."""
+        rep = self.crane.feasibility(pose, self.payload_mass, self.cycle.coms[1])
+        return "; ".join(rep.problems())
 
     # -- the cycle ---------------------------------------------------------------
     def step(self) -> StepStatus:
@@ -381,10 +417,12 @@ class Controller:
             self._fault("the twist profile rejected its input (not finite)")
             return
         if mode.force_control:
-            # admittance along platform Z: the operator keeps the other five axes
-            s = self.settings
-            decide.add_admittance(c.xi_des, c.pose_cmd[:3, :3], fz, s.force_setpoint_n,
-                                  s.force_gain_m_s_per_n, s.force_speed_m_s)
+            # guarded approach, then admittance along platform Z: the operator keeps the
+            # other five axes
+            ms = self.mode
+            v = self.force_law.speed(fz, ms.force_setpoint_n, ms.rate,
+                                     self.settings.contact_force_n(ms.force_setpoint_n))
+            decide.along_platform_z(c.xi_des, c.pose_cmd[:3, :3], v)
         t4 = clock()
         tm[T_SHAPE] = t4 - t3
         if mode.path == "torque":
@@ -443,8 +481,8 @@ class Controller:
         """The mode's target into the cycle's ``target``; returns the frame it is a
         command of (``FRAME_TWIST`` when it is the platform twist itself)."""
         c = self.cycle
-        if mode.twist == "home":
-            self._home_twist()
+        if mode.twist == "target":
+            self._target_move(mode)
             return FRAME_TWIST
         if self.auto_twist is not None:  # an automatic procedure drives (e.g. identification)
             c.target[:] = self.auto_twist
@@ -461,22 +499,25 @@ class Controller:
         c.operator_command(ms.rate)
         return frame
 
-    def _home_twist(self) -> None:
-        """Home mode: a proportional move to home; back to rate control once there."""
+    def _target_move(self, mode: Mode) -> None:
+        """Home and go-to: a proportional move to the goal pose; back to rate control
+        once there."""
         ms = self.mode
         lim = self.lim
-        if decide.home_twist(self.cycle.target, self.cycle.pose_cmd, self.crane.home, ms.rate,
-                             self.settings.home_gain_1_s, lim.platform_speed_m_s,
-                             lim.platform_angular_speed_rad_s):
+        if decide.target_twist(self.cycle.target, self.cycle.pose_cmd, self.goal, ms.rate,
+                               self.settings.home_gain_1_s, lim.platform_speed_m_s,
+                               lim.platform_angular_speed_rad_s):
             before = ms.mode
             ms.mode = Mode.RATE
-            ms.events.append((self.status.t_s, "home reached -> rate"))
+            ms.events.append((self.status.t_s, f"{mode.label} reached -> rate"))
             self._on_mode_change(before)
 
     # -- the torque path's mode ---------------------------------------------------------
     def _stiffness_cycle(self, st: StepStatus) -> None:
         """Cartesian spring-damper about the reference pose, through a tension QP (D/A path)."""
-        torques, margin, cable = self.torque.stiffness(self.settings)
+        ms = self.mode
+        torques, margin, cable = self.torque.stiffness(self.settings, ms.stiffness_n_m,
+                                                       ms.stiffness_nm_rad)
         if self.devices.torque is None:
             self._fault("stiffness mode needs a torque output")
             return
@@ -559,6 +600,12 @@ class Controller:
             c.hold_here(self.torque.twist_filtered.copy())
         if self.settings.output == "torque" and now.path == "setpoint":
             d.select_torque_path()
+        if now.force_control and not before.force_control:
+            self.force_law.reset()
+        if now == Mode.HOME:
+            self.goal[:] = self.crane.home
+        elif now == Mode.GOTO:
+            self.goal[:] = pose_from_xyzrpy(*self.mode.goal_xyzrpy)
         if now.disables_drives:
             # the seed's termination: bring all six to rest together first, then remove
             # torque (braking a moving drum jolts the platform and can slacken a cable)

@@ -19,6 +19,11 @@ command                 effect
                         base-aligned[:TOOL]
 ``stiffness``           toggle the Cartesian stiffness mode (torque control)
 ``home``                move to the home pose, then back to rate control
+``goto:X,Y,Z,RX,RY,RZ`` move to a pose under the same QP, limits and checks,
+                        then back to rate control (home is its special case)
+``rate:CP``             the rate cp := CP ∈ [0, 1]
+``force-setpoint:N``    the contact force the force mode regulates to [N]
+``stiffness-gains:KT,KR``  the stiffness mode's spring [N/m, N·m/rad]
 ``stop``                zero commands, drives disabled, terminated (seed's stop)
 ``reset``               clear a latched fault or a stop (drives stay off until
                         ``servo``)
@@ -32,6 +37,7 @@ plus the commands that lead to it in :data:`COMMANDS`.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import IntEnum
@@ -52,7 +58,7 @@ home move, automatic procedures)."""
 Path = Literal["idle", "setpoint", "torque"]
 
 
-Twist = Literal["none", "operator", "home"]
+Twist = Literal["none", "operator", "target"]
 
 
 class Mode(IntEnum):
@@ -64,7 +70,8 @@ class Mode(IntEnum):
       the exact check, the profiles and the set-point output) or ``torque`` (the
       stiffness law through a tension QP to the D/A path);
     * ``twist`` — where the desired twist comes from: ``operator`` (the operator's axes
-      in the command frame), ``home`` (the move to the home pose) or ``none``;
+      in the command frame), ``target`` (the move to a target pose: home, go-to) or
+      ``none``;
     * ``latched`` — only ``reset`` leaves it;
     * ``force_control`` — it regulates the contact force along platform Z;
     * ``disables_drives`` — entering it brings the six drives to rest together, then
@@ -93,9 +100,10 @@ class Mode(IntEnum):
     RATE = (1, "setpoint", "operator", False, False, False)
     FORCE = (2, "setpoint", "operator", False, True, False)
     STIFFNESS = (3, "torque", "operator", False, False, False)
-    HOME = (4, "setpoint", "home", False, False, False)
+    HOME = (4, "setpoint", "target", False, False, False)
     STOPPED = (5, "idle", "none", True, False, True)
     FAULT = (6, "idle", "none", True, False, False)
+    GOTO = (7, "setpoint", "target", False, False, False)
 
     @property
     def path(self) -> Path:
@@ -142,7 +150,7 @@ MODE_NAMES = {m: m.label for m in Mode}
 
 
 def _servo(m: Mode) -> Mode | None:
-    return Mode.RATE if m in (Mode.OFF, Mode.HOME) else m
+    return Mode.RATE if m in (Mode.OFF, Mode.HOME, Mode.GOTO) else m
 
 
 def _toggle(target: Mode) -> Callable[[Mode], Mode | None]:
@@ -164,8 +172,9 @@ class Command:
     Attributes:
         name: what buttons, profiles, the panel and scripts call it.
         doc: what it does (one line).
-        kind: ``mode`` (changes the mode: ``next_mode``), ``rate`` (the throttle cp) or
-            ``frame`` (the command frame and its options).
+        kind: ``mode`` (changes the mode: ``next_mode``), ``rate`` (the throttle cp),
+            ``frame`` (the command frame and its options) or ``parameter`` (a run-time
+            parameter: the rate, the force set-point, the stiffness gains).
         next_mode: for ``mode`` commands, the mode it leads to from a given one (None:
             refused there). Latched modes refuse every command but ``reset``.
         takes_argument: written ``name:ARG`` (``frame:platform``).
@@ -173,7 +182,7 @@ class Command:
 
     name: str
     doc: str
-    kind: Literal["mode", "rate", "frame"]
+    kind: Literal["mode", "rate", "frame", "parameter"]
     next_mode: Callable[[Mode], Mode | None] | None = None
     takes_argument: bool = False
 
@@ -193,6 +202,13 @@ COMMANDS: tuple[Command, ...] = (
             _toggle(Mode.STIFFNESS)),
     Command("home", "move to the home pose, then rate control", "mode",
             _enter_moving(Mode.HOME)),
+    Command("goto", "move to a pose X,Y,Z,RX,RY,RZ [m, rad], then rate control", "mode",
+            _enter_moving(Mode.GOTO), takes_argument=True),
+    Command("rate", "the rate (throttle) := CP in [0, 1]", "parameter", takes_argument=True),
+    Command("force-setpoint", "the force mode's contact force := N [N]", "parameter",
+            takes_argument=True),
+    Command("stiffness-gains", "the stiffness mode's spring := KT,KR [N/m, N·m/rad]",
+            "parameter", takes_argument=True),
     Command("stop", "zero commands, drives disabled, terminated", "mode",
             lambda m: Mode.STOPPED),
     Command("reset", "clear a latched fault or a stop (drives stay off)", "mode",
@@ -202,6 +218,10 @@ COMMANDS: tuple[Command, ...] = (
 
 COMMAND_BY_NAME = {c.name: c for c in COMMANDS}
 COMMAND_NAMES = tuple(c.name if not c.takes_argument else f"{c.name}:NAME" for c in COMMANDS)
+
+MAX_STIFFNESS_N_M = 1.0e6
+"""The stiffer a spring the stiffness mode takes [N/m or N·m/rad] (beyond it the cable
+stiffness itself dominates and the torque path only adds noise)."""
 
 DEFAULT_BUTTONS: dict[int, str] = {
     1: "rate-zero",
@@ -214,16 +234,37 @@ DEFAULT_BUTTONS: dict[int, str] = {
 """The seed's button map (DESIGN §4), used when a hardware profile has no ``[buttons]``."""
 
 
+ARGUMENT_COUNTS = {"goto": 6, "rate": 1, "force-setpoint": 1, "stiffness-gains": 2}
+"""How many numbers each numeric command takes (comma-separated)."""
+
+
 def parse_command(name: str) -> tuple[Command, str] | None:
     """``(command, argument)`` for a command name (``frame:platform`` → the ``frame``
-    command and ``platform``), or None when it is not one."""
+    command and ``platform``), or None when it is not one (an unknown name, a missing
+    or extra argument, a frame that does not exist, numbers that are not numbers)."""
+    if not isinstance(name, str):
+        return None
     base, _, arg = name.partition(":")
     cmd = COMMAND_BY_NAME.get(base)
     if cmd is None or cmd.takes_argument != bool(_):
         return None
     if cmd.name == "frame" and arg.split(":", 1)[0] not in FRAME_NAMES:
         return None
+    if cmd.name in ARGUMENT_COUNTS and numbers(arg, ARGUMENT_COUNTS[cmd.name]) is None:
+        return None
     return cmd, arg
+
+
+def numbers(arg: str, n: int) -> tuple[float, ...] | None:
+    """``n`` finite comma-separated numbers, or None."""
+    parts = arg.split(",")
+    if len(parts) != n:
+        return None
+    try:
+        out = tuple(float(p) for p in parts)
+    except ValueError:
+        return None
+    return out if all(math.isfinite(x) for x in out) else None
 
 
 def valid_command(name: str) -> bool:
@@ -249,6 +290,10 @@ class ModeState:
         translate_only: translation along one direction only.
         translate_axis: the locked axis (0..2) or −1 while not yet chosen.
         fault_reason: why the controller latched a fault ("" when none).
+        force_setpoint_n: the contact force the force mode regulates to [N].
+        stiffness_n_m, stiffness_nm_rad: the stiffness mode's spring.
+        goal_xyzrpy: the go-to move's target pose (x, y, z, rx, ry, rz).
+        refusal: why the last command was refused ("" when it took effect).
         events: a log of mode changes ``(t_s, text)`` (appended outside the cycle's
             hot path: only when a command or fault arrives).
     """
@@ -262,6 +307,12 @@ class ModeState:
     translate_axis: int = -1
     fault_reason: str = ""
     previous_frame: int = FRAME_BASE
+    force_setpoint_n: float = 200.0
+    stiffness_n_m: float = 2.0e4
+    stiffness_nm_rad: float = 2.0e4
+    goal_xyzrpy: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    refusal: str = ""
+    force_range_n: float = 1.0e5
     events: list[tuple[float, str]] = field(default_factory=list)
 
     def command(self, name: str, t_s: float = 0.0, tools: tuple[str, ...] = ()) -> bool:
@@ -276,17 +327,24 @@ class ModeState:
             raise RobocraneError(f"unknown command {name!r}; commands: {describe_commands()}")
         cmd, arg = parsed
         m = self.mode
+        self.refusal = ""
         if m.latched and cmd.name != "reset":
-            return False  # only reset leaves a latched fault or a stop
+            self.refusal = f"{cmd.name}: only reset leaves {m.label}"
+            return False
         ok = True
         if cmd.kind == "mode":
             assert cmd.next_mode is not None
             nxt = cmd.next_mode(m)
             if nxt is None:
+                self.refusal = f"{cmd.name}: not from {m.label}"
                 return False
+            if cmd.name == "goto":
+                self.goal_xyzrpy = numbers(arg, 6) or self.goal_xyzrpy
             self.mode = nxt
             if cmd.name == "reset":
                 self.fault_reason = ""
+        elif cmd.kind == "parameter":
+            ok = self._parameter(cmd.name, arg)
         elif cmd.kind == "rate":
             if cmd.name == "rate-zero":
                 self.rate = 0.0
@@ -300,6 +358,29 @@ class ModeState:
             self.events.append((t_s, f"{name} -> {self.mode.label}"))
         return ok
 
+    def _parameter(self, name: str, arg: str) -> bool:
+        values = numbers(arg, ARGUMENT_COUNTS[name])
+        assert values is not None  # (parse_command checked it)
+        if name == "rate":
+            if not 0.0 <= values[0] <= 1.0:
+                self.refusal = f"rate: {values[0]:g} is not within [0, 1]"
+                return False
+            self.rate = values[0]
+        elif name == "force-setpoint":
+            if not 0.0 < values[0] < self.force_range_n:
+                self.refusal = (f"force-setpoint: {values[0]:g} N is not within (0, "
+                                f"{self.force_range_n:g}) N")
+                return False
+            self.force_setpoint_n = values[0]
+        else:
+            kt, kr = values
+            if not (0.0 < kt <= MAX_STIFFNESS_N_M and 0.0 < kr <= MAX_STIFFNESS_N_M):
+                self.refusal = (f"stiffness-gains: {kt:g}, {kr:g} are not within (0, "
+                                f"{MAX_STIFFNESS_N_M:g}]")
+                return False
+            self.stiffness_n_m, self.stiffness_nm_rad = kt, kr
+        return True
+
     def _frame_command(self, name: str, arg: str, tools: tuple[str, ...]) -> bool:
         if name == "translate-one-axis":
             self.translate_only = not self.translate_only
@@ -312,6 +393,7 @@ class ModeState:
                 if not self.tool and tools:
                     self.tool = tools[0]
                 if not self.tool:
+                    self.refusal = "tool-frame: the model has no tool frame"
                     return False
                 self.previous_frame = self.frame
                 self.frame = FRAME_TOOL
@@ -321,6 +403,8 @@ class ModeState:
         if code in (FRAME_TOOL, FRAME_BASE_ALIGNED):
             chosen = tool or self.tool or (tools[0] if tools else "")
             if not chosen or (tools and chosen not in tools):
+                self.refusal = (f"frame:{arg}: the model has no tool {chosen!r} (tools: "
+                                f"{', '.join(tools) or 'none'})")
                 return False
             self.tool = chosen
         self.frame = code

@@ -17,6 +17,10 @@ from robocrane.errors import RobocraneError
 
 OutputMode = Literal["position", "velocity", "torque"]
 
+FORCE_BANDWIDTH_RAD_S = 12.0
+"""The force loop's crossover by default (the admittance gain times the sensor's
+stiffness): a quarter of the 8 Hz servo's, for its phase margin [rad/s]."""
+
 
 @dataclass(frozen=True)
 class QPWeights:
@@ -146,9 +150,17 @@ class ControllerSettings:
         buttons: joystick button number → command name (the seed's map by default).
         rate: initial throttle cp in [0, 1]; ``rate_step`` its increment.
         qp: QP weights and the limit damper gain.
-        force_setpoint_n: contact force the force mode regulates to [N].
-        force_gain_m_s_per_n: admittance gain: platform-Z speed per newton of force error.
-        force_speed_m_s: cap on the admittance speed [m/s].
+        force_setpoint_n: contact force the force mode regulates to [N] (the operator may
+            change it: ``force-setpoint:N``).
+        force_gain_m_s_per_n: admittance gain: platform-Z speed per newton of force error
+            (None: ``FORCE_BANDWIDTH_RAD_S`` over the force sensor's stiffness, so the
+            force loop's crossover stays well below the servo's whatever the sensor).
+        force_integral_s: the admittance's integral time [s].
+        force_approach_speed_m_s: the guarded approach's speed at rate 1 (it scales with
+            the rate; at rate 0 the platform stands) [m/s].
+        force_contact_n: the contact force that ends the approach (None: 5 % of the
+            set-point, at least 2 N) [N].
+        force_speed_m_s: cap on the admittance's speed away from the contact [m/s].
         stiffness_n_m, stiffness_nm_rad: Cartesian stiffness of the stiffness mode
             (translation, rotation; diagonal in the base frame).
         damping_ratio: of the stiffness mode's Cartesian damper.
@@ -185,7 +197,10 @@ class ControllerSettings:
     rate_step: float = 0.1
     qp: QPWeights = field(default_factory=QPWeights)
     force_setpoint_n: float = 200.0
-    force_gain_m_s_per_n: float = 2e-4
+    force_gain_m_s_per_n: float | None = None
+    force_integral_s: float = 0.3
+    force_approach_speed_m_s: float = 0.02
+    force_contact_n: float | None = None
     force_speed_m_s: float = 0.03
     stiffness_n_m: float = 2.0e4
     stiffness_nm_rad: float = 2.0e4
@@ -206,18 +221,37 @@ class ControllerSettings:
     torque_bandwidth_hz: float = 4.0
     torque_damping_ratio: float = 0.9
 
+    def force_gain(self, crane: Any) -> float:
+        """The admittance's gain [m/s per N] (the setting, or the default of its doc)."""
+        if self.force_gain_m_s_per_n is not None:
+            return self.force_gain_m_s_per_n
+        fs = crane.force_sensor
+        return FORCE_BANDWIDTH_RAD_S / fs.stiffness_n_m if fs is not None else 0.0
+
+    def contact_force_n(self, setpoint_n: float) -> float:
+        """The contact force that ends the force mode's guarded approach [N]."""
+        if self.force_contact_n is not None:
+            return self.force_contact_n
+        return max(0.05 * setpoint_n, 2.0)
+
     def validate(self) -> None:
         """Raise :class:`RobocraneError` naming the first bad setting."""
         def bad(name: str, why: str) -> RobocraneError:
             return RobocraneError(f"controller setting {name}: {why}")
 
-        for name in ("period_s", "operator_timeout_s", "force_gain_m_s_per_n",
+        for name in ("period_s", "operator_timeout_s",
+                     "force_integral_s", "force_approach_speed_m_s",
                      "force_speed_m_s", "stiffness_n_m", "stiffness_nm_rad", "home_gain_1_s",
                      "encoder_jump_m", "force_range_n", "fk_max_residual_m", "rate_step",
                      "torque_bandwidth_hz", "torque_damping_ratio"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise bad(name, f"must be a positive number, got {v!r}")
+        if self.force_gain_m_s_per_n is not None and not (
+                isinstance(self.force_gain_m_s_per_n, int | float)
+                and math.isfinite(self.force_gain_m_s_per_n) and self.force_gain_m_s_per_n > 0):
+            raise bad("force_gain_m_s_per_n",
+                      f"must be a positive number, got {self.force_gain_m_s_per_n!r}")
         if self.output not in ("position", "velocity", "torque"):
             raise bad("output", f"must be position, velocity or torque, got {self.output!r}")
         if not 0.0 <= self.rate <= 1.0:

@@ -189,10 +189,11 @@ class TorquePaths:
         self.tens_des += self.t_int
 
     # -- the stiffness mode -------------------------------------------------------------
-    def stiffness(self, settings: ControllerSettings) -> tuple[FloatArray, float, int]:
-        """One cycle of the Cartesian spring-damper about the reference pose (moved by
-        the operator's twist in ``xi_des``); returns ``(torques, smallest margin above
-        t_min [N], its cable)``."""
+    def stiffness(self, settings: ControllerSettings, kt: float,
+                  kr: float) -> tuple[FloatArray, float, int]:
+        """One cycle of the Cartesian spring-damper (``kt`` [N/m], ``kr`` [N·m/rad]) about
+        the reference pose (moved by the operator's twist in ``xi_des``); returns
+        ``(torques, smallest margin above t_min [N], its cable)``."""
         c = self.c
         cr = c.crane
         s = settings
@@ -216,7 +217,6 @@ class TorquePaths:
         e_p = self.pose_ref[:3, 3] - c.pose_est[:3, 3]
         e_r = log_so3(self.pose_ref[:3, :3] @ c.pose_est[:3, :3].T)
         m = cr.total_mass(self.payload_mass)
-        kt, kr = s.stiffness_n_m, s.stiffness_nm_rad
         dtr = 2.0 * s.damping_ratio * math.sqrt(kt * m)
         drr = 2.0 * s.damping_ratio * math.sqrt(kr * max(m, 1.0))
         w_ctrl = np.concatenate([kt * e_p - dtr * self.twist_est[:3],

@@ -11,6 +11,12 @@ kind               index           effect (and what the interfaces show)
 ``encoder-jump``   cable 0..5      the counter jumps by ``counts`` (a glitch): the
                                    reading jumps at once; the board's loop then
                                    moves the winch to its target on the wrong count.
+``encoder-drift``  cable 0..5      the counter runs away by ``counts`` per servo-board
+                                   step (a roller spinning on a cable end, a noisy
+                                   line): the measured length leaves the real one
+                                   steadily, each step below the jump check; soon no
+                                   pose has the six measured lengths and the
+                                   estimate's forward kinematics fails.
 ``drive-fault``    drive 0..5      amplifier fault: motor torque off, brake
                                    applied, ``DriveFault.AMPLIFIER`` with code
                                    0x2310 latched in ``status()``; while the
@@ -36,7 +42,8 @@ from robocrane.sim import kernel as k
 if TYPE_CHECKING:
     from robocrane.sim.plant import SimulatedCrane
 
-FaultKind = Literal["encoder-stuck", "encoder-jump", "drive-fault", "cable-slack", "sensor-nan"]
+FaultKind = Literal["encoder-stuck", "encoder-jump", "encoder-drift", "drive-fault",
+                    "cable-slack", "sensor-nan"]
 FAULT_KINDS: tuple[FaultKind, ...] = get_args(FaultKind)
 
 
@@ -55,8 +62,8 @@ class Fault:
         limit = N_ANALOG_CHANNELS if self.kind == "sensor-nan" else N_DRIVES
         if not 0 <= self.index < limit:
             raise RobocraneError(f"{self.kind}: index must be 0..{limit - 1}, got {self.index}")
-        if self.kind == "encoder-jump" and self.counts == 0:
-            raise RobocraneError("encoder-jump needs a non-zero counts")
+        if self.kind in ("encoder-jump", "encoder-drift") and self.counts == 0:
+            raise RobocraneError(f"{self.kind} needs a non-zero counts")
 
 
 def inject(plant: SimulatedCrane, fault: Fault) -> bool:
@@ -68,6 +75,8 @@ def inject(plant: SimulatedCrane, fault: Fault) -> bool:
         ist[k.I_OFFSET, i] += fault.counts
         ist[k.I_COUNT, i] += fault.counts
         return False
+    elif fault.kind == "encoder-drift":
+        ist[k.I_DRIFT, i] = fault.counts
     elif fault.kind == "drive-fault":
         ist[k.I_AMPCOND, i] = 1
     elif fault.kind == "cable-slack":
@@ -85,6 +94,8 @@ def clear(plant: SimulatedCrane, kind: FaultKind, index: int) -> None:
         true = int(np.floor(plant.params[k.P_CPM, i] * plant.state[k.S_ENC, i] + 0.5))
         ist[k.I_OFFSET, i] = ist[k.I_COUNT, i] - true
         ist[k.I_STUCK, i] = 0
+    elif kind == "encoder-drift":
+        ist[k.I_DRIFT, i] = 0
     elif kind == "drive-fault":
         ist[k.I_AMPCOND, i] = 0
     elif kind == "cable-slack":

@@ -133,7 +133,8 @@ I_CUT = 6  # cable carries no tension (fault injection)
 I_DONE = 7  # trajectory complete
 I_SAT = 8  # torque saturated in the last step
 I_AMPCOND = 9  # amplifier fault condition present (fault injection)
-N_I = 10
+I_DRIFT = 10  # counts the counter drifts by per servo-board step (fault injection)
+N_I = 11
 
 # -- global vector glo --------------------------------------------------------------
 G_WRENCH = 0  # 6 entries: external force, moment about the platform origin, {B}
@@ -371,6 +372,7 @@ def _board(i, dt, t, par, st, ist):  # pragma: no cover - compiled
     lam_new = par[P_LAM0, i] + rn * st[S_THETA, i]
     st[S_ENC, i] += (1.0 + t / par[P_EA, i]) * (lam_new - lam)
     st[S_LAM, i] = lam_new
+    ist[I_OFFSET, i] += ist[I_DRIFT, i]
     if ist[I_STUCK, i] == 0:
         quantised = math.floor(par[P_CPM, i] * st[S_ENC, i] + 0.5)
         ist[I_COUNT, i] = ist[I_OFFSET, i] + np.int64(quantised)

@@ -110,6 +110,20 @@ def _cmd_check(args: argparse.Namespace) -> int:
             tools=sorted(m.tools),
             obstacles=[o.name for o in m.obstacles],
         )
+        warnings: list[str] = []
+        if m.winches is not None:
+            from robocrane.crane import DYNAMIC_TORQUE_MARGIN
+
+            margin = m.winches.holding_margin(m.cables.t_max_n)
+            data["winch_torque_margin"] = margin.tolist()
+            weak = [i for i in range(6) if margin[i] < DYNAMIC_TORQUE_MARGIN]
+            if weak:
+                warnings.append(
+                    f"winch {weak[0] + 1}: torque_limit_nm leaves {margin[weak[0]]:.0%} beyond "
+                    f"holding t_max (r/N·t_max + Coulomb friction); at least "
+                    f"{DYNAMIC_TORQUE_MARGIN:.0%} is needed for the dynamics, or the drive "
+                    "saturates while it holds the rated tension")
+        data["warnings"] = warnings
         lines += [
             f"  platform mass      {m.platform.mass_kg:g} kg, rated payload "
             f"{m.payload.max_mass_kg:g} kg",
@@ -121,6 +135,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
             f"  tools              {', '.join(sorted(m.tools)) or '-'}",
             f"  obstacles          {', '.join(o.name for o in m.obstacles) or '-'}",
         ]
+        lines += [f"  WARNING: {w}" for w in warnings]
     _emit(args, data, "\n".join(lines))
     return EXIT_OK
 

@@ -204,35 +204,92 @@ def taken_stage(state, frame):  # pragma: no cover - compiled
     twist_in_frame(s.cmd.xi, frame, s.cmd.start, s.cmd.tool, s.cmd.taken)
 
 
-def add_admittance(xi_des: FloatArray, rot: FloatArray, force_z_n: float, setpoint_n: float,
-                   gain_m_s_per_n: float, speed_m_s: float) -> None:
-    """Force mode: replace the component of ``xi_des`` along platform Z (``rot[:, 2]``)
-    by the admittance speed ``gain·(setpoint − Fz)``, capped at ``±speed`` (the
-    operator keeps the other five axes)."""
+class ForceLaw:
+    """Force mode along platform Z: a guarded approach, then admittance.
+
+    Until the contact force reaches ``contact_n`` the platform approaches along platform Z
+    at ``rate·approach_speed`` (the rate, cp, sets how fast; at zero it stands still).
+    Then an admittance with integral action regulates the force to the set-point:
+    ``v = gain·e + (gain/τ_i)·∫e`` with ``e = F_set − F``, at most ``speed_max`` either
+    way (in contact it holds the force whatever the rate). Contact is lost (back to the
+    approach) when the force stays below half of ``contact_n`` for ``lost_s``. The operator
+    keeps the other five axes: the law replaces the component of the twist along
+    platform Z.
+
+    Args:
+        gain_m_s_per_n: the admittance's proportional gain [m/s per N].
+        integral_s: its integral time τ_i [s].
+        approach_speed_m_s: the guarded approach's speed at rate 1 [m/s].
+        speed_max_m_s: the fastest the law moves along platform Z [m/s].
+        dt: control period [s].
+    """
+
+    def __init__(self, gain_m_s_per_n: float, integral_s: float, approach_speed_m_s: float,
+                 speed_max_m_s: float, dt: float, lost_s: float = 0.05) -> None:
+        self.gain = gain_m_s_per_n
+        self.integral_s = integral_s
+        self.approach = approach_speed_m_s
+        self.speed_max = speed_max_m_s
+        self.dt = dt
+        self.lost_cycles = max(1, round(lost_s / dt))
+        self.reset()
+
+    def reset(self) -> None:
+        """Start with the approach (entering force mode)."""
+        self.in_contact = False
+        self.integral_m = 0.0
+        self._low = 0
+
+    def speed(self, force_z_n: float, setpoint_n: float, rate: float, contact_n: float) -> float:
+        """This cycle's speed along platform Z (positive presses) [m/s]."""
+        approach = max(0.0, min(1.0, rate)) * self.approach
+        if not self.in_contact:
+            if force_z_n >= contact_n:
+                self.in_contact = True
+                self.integral_m = 0.0
+            else:
+                return approach
+        if force_z_n < 0.5 * contact_n:
+            self._low += 1
+            if self._low >= self.lost_cycles:
+                self.reset()
+                return approach
+        else:
+            self._low = 0
+        e = setpoint_n - force_z_n
+        v = self.gain * e + self.integral_m
+        v_lim = max(-self.speed_max, min(self.speed_max, v))
+        # integrate only while not pushing further into a limit (anti-windup)
+        if v == v_lim or (v > v_lim) != (e > 0.0):
+            self.integral_m += self.gain / self.integral_s * e * self.dt
+        return v_lim
+
+
+def along_platform_z(xi: FloatArray, rot: FloatArray, speed: float) -> None:
+    """Replace the component of the twist ``xi``'s velocity along platform Z
+    (``rot[:, 2]``) by ``speed``."""
     z = rot[:, 2]
-    v_adm = gain_m_s_per_n * (setpoint_n - force_z_n)
-    v_adm = max(-speed_m_s, min(speed_m_s, v_adm))
-    along = float(xi_des[:3] @ z)
-    xi_des[:3] += (v_adm - along) * z
+    along = float(xi[:3] @ z)
+    xi[:3] += (speed - along) * z
 
 
-def home_twist(xi_des: FloatArray, pose: FloatArray, home: FloatArray, rate: float,
-               gain_1_s: float, v_max: float, w_max: float, tol: float = 1e-3) -> bool:
-    """Home mode: a proportional move of ``pose`` to ``home`` capped by the rate-scaled
-    speed limits (the rate at least 0.2), into ``xi_des``; returns True (and zero twist)
-    once within ``tol`` [m, rad]."""
-    err_p = home[:3, 3] - pose[:3, 3]
-    err_r = log_so3(home[:3, :3] @ pose[:3, :3].T)
+def target_twist(out: FloatArray, pose: FloatArray, target: FloatArray, rate: float,
+                 gain_1_s: float, v_max: float, w_max: float, tol: float = 1e-3) -> bool:
+    """The move to a target pose (home, go-to): a proportional twist towards ``target``
+    capped by the rate-scaled speed limits (the rate at least 0.2), into ``out``; returns
+    True (and zero twist) once within ``tol`` [m, rad]."""
+    err_p = target[:3, 3] - pose[:3, 3]
+    err_r = log_so3(target[:3, :3] @ pose[:3, :3].T)
     dp = float(np.linalg.norm(err_p))
     dr = float(np.linalg.norm(err_r))
     if dp < tol and dr < tol:
-        xi_des[:] = 0.0
+        out[:] = 0.0
         return True
     rate = max(rate, 0.2)
     v = min(gain_1_s * dp, rate * v_max)
     w = min(gain_1_s * dr, rate * w_max)
-    xi_des[:3] = err_p * (v / dp) if dp > 0 else 0.0
-    xi_des[3:] = err_r * (w / dr) if dr > 0 else 0.0
+    out[:3] = err_p * (v / dp) if dp > 0 else 0.0
+    out[3:] = err_r * (w / dr) if dr > 0 else 0.0
     return False
 
 
@@ -251,5 +308,5 @@ def translation_only(axes: FloatArray, axis: int, threshold: float = 0.05) -> in
     return axis
 
 
-__all__ = ["add_admittance", "frame_command", "frame_twist", "home_twist", "operator_twist",
-           "translation_only", "twist_in_frame"]
+__all__ = ["ForceLaw", "along_platform_z", "frame_command", "frame_twist", "operator_twist",
+           "target_twist", "translation_only", "twist_in_frame"]
