@@ -249,3 +249,33 @@ def test_track_evaluates_close_newcomers_at_once_and_starts_afresh_after_a_gap(
 def test_bad_schedule_is_refused(large: Crane, every: int) -> None:
     with pytest.raises(ValueError, match="every"):
         ClearanceModel(large, every=every)
+
+
+@pytest.mark.parametrize("depth", [0.03, 0.0, -0.01], ids=["clear", "touching", "overlapping"])
+def test_gradient_is_the_distance_rate_also_when_overlapping(large: Crane, depth: float) -> None:
+    """The closest row's gradient against central differences of the exact distance
+    along the three translations — above the work table, and sunk into it (a force-mode
+    contact), where the witness points swap sides and the normal must not. (Not along
+    rotations: a face resting on a face has a kink there — tilting either way brings an
+    edge closer.)"""
+    model = _model(large, 1)
+    g, d = _rows()
+    # the platform lowered (Z is down) until its closest pair is at ``depth``
+    pose = pose_from_xyzrpy(*ABOVE_TABLE)
+    k = model.close_pairs(pose, g, d)
+    pose = integrate_twist(pose, np.array([0.0, 0.0, d[0] - depth, 0, 0, 0]), 1.0)
+    k = model.close_pairs(pose, g, d)
+    assert k and abs(d[0] - depth) < 2e-3
+    which = model._all.which[:k].copy()
+    h = 1e-5
+    for j in range(3):
+        e = np.zeros(6)
+        e[j] = h
+        rates = []
+        for sign in (1.0, -1.0):
+            gg, dd = _rows()
+            kk = model.close_pairs(integrate_twist(pose, sign * e, 1.0), gg, dd)
+            rows = dict(zip(model._all.which[:kk].tolist(), dd[:kk].tolist(), strict=True))
+            rates.append(rows[int(which[0])])
+        fd = (rates[0] - rates[1]) / (2 * h)
+        assert g[0, j] == pytest.approx(fd, abs=1e-4), (j, g[0], fd)

@@ -28,27 +28,28 @@ PROPERTIES = {
     Mode.STOPPED: ("idle", "none", True, False, True),
     Mode.FAULT: ("idle", "none", True, False, False),
     Mode.GOTO: ("setpoint", "target", False, False, False),
+    Mode.STOPPING: ("setpoint", "none", True, False, False),
 }
 
-OF, R, F, S, H, X, E, G = (Mode.OFF, Mode.RATE, Mode.FORCE, Mode.STIFFNESS, Mode.HOME,
-                           Mode.STOPPED, Mode.FAULT, Mode.GOTO)
+OF, R, F, S, H, X, E, G, P = (Mode.OFF, Mode.RATE, Mode.FORCE, Mode.STIFFNESS, Mode.HOME,
+                              Mode.STOPPED, Mode.FAULT, Mode.GOTO, Mode.STOPPING)
 # command -> the mode it leads to from (OFF, RATE, FORCE, STIFFNESS, HOME, STOPPED, FAULT,
-# GOTO); None: refused (the mode stays)
+# GOTO, STOPPING); None: refused (the mode stays)
 TRANSITIONS = {
-    "servo": (R, R, F, S, R, None, None, R),
-    "servo-off": (OF, OF, OF, OF, OF, None, None, OF),
-    "force": (None, F, R, F, F, None, None, F),
-    "stiffness": (None, S, S, R, S, None, None, S),
-    "home": (None, H, H, H, H, None, None, H),
-    "goto:0.1,0,3,0,0,0": (None, G, G, G, G, None, None, G),
-    "stop": (X, X, X, X, X, None, None, X),
-    "reset": (None, None, None, None, None, OF, OF, None),
-    "rate-up": (OF, R, F, S, H, None, None, G),
-    "rate:0.3": (OF, R, F, S, H, None, None, G),
-    "force-setpoint:150": (OF, R, F, S, H, None, None, G),
-    "stiffness-gains:1e4,5e3": (OF, R, F, S, H, None, None, G),
-    "frame:platform": (OF, R, F, S, H, None, None, G),
-    "translate-one-axis": (OF, R, F, S, H, None, None, G),
+    "servo": (R, R, F, S, R, None, None, R, None),
+    "servo-off": (OF, P, P, P, P, None, None, P, None),
+    "force": (None, F, R, F, F, None, None, F, None),
+    "stiffness": (None, S, S, R, S, None, None, S, None),
+    "home": (None, H, H, H, H, None, None, H, None),
+    "goto:0.1,0,3,0,0,0": (None, G, G, G, G, None, None, G, None),
+    "stop": (X, P, P, P, P, None, None, P, None),
+    "reset": (None, None, None, None, None, OF, OF, None, None),
+    "rate-up": (OF, R, F, S, H, None, None, G, None),
+    "rate:0.3": (OF, R, F, S, H, None, None, G, None),
+    "force-setpoint:150": (OF, R, F, S, H, None, None, G, None),
+    "stiffness-gains:1e4,5e3": (OF, R, F, S, H, None, None, G, None),
+    "frame:platform": (OF, R, F, S, H, None, None, G, None),
+    "translate-one-axis": (OF, R, F, S, H, None, None, G, None),
 }
 
 
@@ -65,10 +66,24 @@ def test_every_mode_states_what_it_does() -> None:
 def test_every_command_from_every_mode(name: str) -> None:
     for start, expected in zip(list(Mode), TRANSITIONS[name], strict=True):
         ms = ModeState(mode=start)
+        # (what the command would do, asked before: nothing changes)
+        assert ms.next_mode(name) == (expected if cmd_kind(name) == "mode" else None), (
+            name, start)
+        assert ms.mode == start
         ok = ms.command(name, 1.0, ("pipe-flange",))
         assert ok == (expected is not None), (name, start)
         assert ms.mode == (start if expected is None else expected), (name, start)
         assert len(ms.events) == int(ok)
+        if expected == Mode.STOPPING:  # where the controlled stop ends
+            assert ms.stop_to == (Mode.OFF if name == "servo-off" else Mode.STOPPED)
+        if start == Mode.STOPPING:
+            assert "stopping" in ms.refusal
+
+
+def cmd_kind(name: str) -> str:
+    parsed = parse_command(name)
+    assert parsed is not None
+    return parsed[0].kind
 
 
 def test_the_command_list_is_complete_and_parses() -> None:

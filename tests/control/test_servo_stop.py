@@ -60,9 +60,11 @@ def test_stop_disables_when_the_halt_never_confirms() -> None:
     stop_servo(ctl, t)
     drives.status = status
     assert _all_off(ctl)
-    # it waited for the controller's timeout (not a fixed count of cycles that can end
-    # just before it), and not much longer
-    assert STOP_TIMEOUT_S <= clock.now() - t0 <= STOP_TIMEOUT_S + 0.1
+    # the platform came to rest under control, then the halt waited for the controller's
+    # timeout (not a fixed count of cycles that can end just before it), not much longer
+    at_rest = next(t for t, e in ctl.mode.events if e == "at rest -> stopped")
+    assert at_rest - t0 < 1.0
+    assert STOP_TIMEOUT_S <= clock.now() - at_rest <= STOP_TIMEOUT_S + 0.1
 
 
 def test_stop_after_a_fault_waits_for_rest_then_disables() -> None:

@@ -203,8 +203,9 @@ TELEOP_SCRIPT: list[tuple[float, str, object]] = [
     (8.5, "input", [0.0, 0.0, 0.0, -0.6, 0.0, 0.0]),
     (10.0, "frame", "base"),
     (10.0, "input", [0.8, 0.0, 0.0, 0.0, 0.0, 0.0]),           # back over the table
-    (12.0, "input", [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
-    (12.5, "button", 6),                                       # force control: touch down
+    (12.0, "input", [0.0, 0.0, 0.8, 0.0, 0.0, 0.0]),           # down towards the table
+    (13.0, "input", [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
+    (13.5, "button", 6),                                       # force control: touch down
     (20.0, "button", 6),                                       # force control off
     (20.2, "input", [0.0, 0.0, -0.8, 0.0, 0.0, 0.0]),          # lift off (Z is down)
     (21.7, "input", [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),

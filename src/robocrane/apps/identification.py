@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from robocrane.control.controller import Controller
+from robocrane.control.controller import STOP_TIMEOUT_S, Controller
 from robocrane.control.core.statics import STATICS_WORKSPACE, tension_state
 from robocrane.control.modes import Mode
 from robocrane.control.torque import OMEGA_EPS_RAD_S
@@ -150,6 +150,12 @@ def run_friction_experiment(
                 samples_w.append(acc_w / count)
                 samples_t.append(acc_t / count - inertia)
         ctl.command("servo-off")
+        # servo-off brings the platform to rest under control first
+        for _ in range(round(2.0 * STOP_TIMEOUT_S / dt)):
+            if ctl.mode.mode != Mode.STOPPING:
+                break
+            ctl.step()
+            clock.sleep_until(clock.now() + dt)
     finally:
         ctl.auto_twist = None
         ctl.settings, c0, v0 = saved

@@ -88,18 +88,19 @@ def run_servo(ctl: Any, profile: Any, *, duration_s: float | None = None, servo_
 
 def stop_servo(ctl: Any, t_next: float) -> None:
     """The servo command's end: the stop command, then cycles until the controller has
-    brought the six drives to rest together and disabled them (it does so at
-    ``STOP_TIMEOUT_S`` at the latest; after a latched fault, which ignores the stop,
-    until the fault's halt has brought them to rest), then the drives disabled once
-    more whatever happened, so that the command never leaves a drive enabled — and
-    never removes torque from a drum still turning before the timeout. ``t_next``: the
+    brought the platform to rest under control, the six drives to rest together and
+    disabled them (each within ``STOP_TIMEOUT_S`` at the latest; after a latched fault,
+    which ignores the stop, until the fault's halt has brought them to rest), then the
+    drives disabled once more whatever happened, so that the command never leaves a
+    drive enabled — and never removes torque from a drum still turning before the
+    timeout. ``t_next``: the
     next cycle's start on the devices' clock."""
     from robocrane.control.controller import STOP_TIMEOUT_S
 
     clock = ctl.devices.clock
     dt = ctl.dt
     ctl.command("stop")
-    deadline = clock.now() + STOP_TIMEOUT_S + 0.5
+    deadline = clock.now() + 2.0 * STOP_TIMEOUT_S + 0.5  # (to rest, then the halt)
     try:
         ctl.step()  # (a fresh drive status)
         while (ctl.disable_pending or not ctl.drives_at_rest) and clock.now() < deadline:

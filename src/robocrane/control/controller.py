@@ -74,8 +74,11 @@ from robocrane.poses import pose_from_xyzrpy
 FloatArray = NDArray[np.float64]
 
 STOP_TIMEOUT_S = 3.0
-"""After stop or servo-off, the drives are disabled once the synchronised halt has
-brought all six to rest, or after this long at the latest [s]."""
+"""A controlled stop (stop, servo-off) ends after this long at the latest; the drives
+are then disabled once the synchronised halt has brought all six to rest, or after this
+long again at the latest [s]."""
+REST_TWIST = 1e-6
+"""A twist component below this is at rest [m/s, rad/s] (the end of a controlled stop)."""
 BOARD_SPEED_FACTOR = 1.5
 """Servo-board trapezoid speed limit relative to the model's cable speed limit."""
 BOARD_ACCEL_FACTOR = 8.0
@@ -257,6 +260,7 @@ class Controller:
         self.number = 0
         """Cycles run."""
         self._disable_at: float | None = None
+        self._stopping_since = 0.0
         self._started = False
 
     # -- views the harnesses read -----------------------------------------------------------
@@ -304,12 +308,19 @@ class Controller:
 
         A go-to target (``goto:X,Y,Z,RX,RY,RZ``) is refused unless it is in the crane's
         workspace: its exact tensions within the limits with the controller's payload,
-        every attachment point below the upper plane by the safety distance.
+        every attachment point below the upper plane by the safety distance. Servo on is
+        refused while a stop's halt is still bringing the drums to rest.
 
         Raises:
             RobocraneError: an unknown command name.
         """
         before = self.mode.mode
+        nxt = self.mode.next_mode(name)
+        if (nxt is not None and nxt.moves and not before.moves and self._disable_at is not None
+                and not self.drives_at_rest):
+            # servo on starts from rest: not while the halt is still bringing drums to rest
+            self.mode.refusal = f"{name}: the winches are still stopping"
+            return False
         if name.startswith("goto:") and valid_command(name):
             reason = self.unreachable(pose_from_xyzrpy(*numbers(name[5:], 6) or ()))
             if reason:
@@ -402,6 +413,8 @@ class Controller:
                 if name is not None:
                     self.command(name)
             self.buttons_prev = buttons
+        if self.mode.mode == Mode.STOPPING:
+            self._stop_when_at_rest()  # (at rest last cycle: the stop's own mode now)
         mode = self.mode.mode
         if not mode.moves:
             self._idle_outputs(st)
@@ -484,6 +497,9 @@ class Controller:
         if mode.twist == "target":
             self._target_move(mode)
             return FRAME_TWIST
+        if mode.twist == "none":  # stopping: to rest
+            c.target[:] = 0.0
+            return FRAME_TWIST
         if self.auto_twist is not None:  # an automatic procedure drives (e.g. identification)
             c.target[:] = self.auto_twist
             return FRAME_TWIST
@@ -511,6 +527,20 @@ class Controller:
             ms.mode = Mode.RATE
             ms.events.append((self.status.t_s, f"{mode.label} reached -> rate"))
             self._on_mode_change(before)
+
+    def _stop_when_at_rest(self) -> None:
+        """Stopping: once the shaped and the commanded twist are zero (or after
+        :data:`STOP_TIMEOUT_S` at the latest), the stop's own mode (its drives halt, then
+        are disabled)."""
+        ms = self.mode
+        c = self.cycle
+        at_rest = (bool(np.all(np.abs(c.shaped) < REST_TWIST))
+                   and bool(np.all(np.abs(c.xi_prev) < REST_TWIST)))
+        now = self.devices.clock.now()
+        if at_rest or now - self._stopping_since >= STOP_TIMEOUT_S:
+            ms.mode = ms.stop_to
+            ms.events.append((now, f"at rest -> {ms.mode.label}"))
+            self._on_mode_change(Mode.STOPPING)
 
     # -- the torque path's mode ---------------------------------------------------------
     def _stiffness_cycle(self, st: StepStatus) -> None:
@@ -545,6 +575,18 @@ class Controller:
             return True
         return bool(np.all(ds.trajectory_complete)) and bool(np.all(
             (ds.mode == int(DriveMode.HALT)) | off))
+
+    def _board_lag(self, twist: FloatArray) -> FloatArray | None:
+        """How far behind a set-point moving with ``twist`` the boards' trapezoid
+        profiles run, per cable [m] (position output; None otherwise): a profile that
+        must be able to stop at its target trails it by ``v²/(2a) + v·dt/2`` at speed
+        ``v``."""
+        if self.settings.output != "position":
+            return None
+        c = self.cycle
+        v = -(self.crane.structure_matrix(c.pose_est).T @ twist)
+        a = self.board_a_counts / np.abs(c.cpm)
+        return np.sign(v) * (v * v / (2.0 * a) + np.abs(v) * (c.dt / 2.0))
 
     def _idle_outputs(self, st: StepStatus) -> None:
         if self._disable_at is not None:
@@ -597,9 +639,14 @@ class Controller:
         elif before.path == "torque" and now.path == "setpoint":
             # back to set-point control from where the platform is, moving as it moves
             # (the set-points then slow it within the limits: no jolt, no slack cable)
-            c.hold_here(self.torque.twist_filtered.copy())
+            twist = self.torque.twist_filtered.copy()
+            c.hold_here(twist, self.torque.rate_filtered.copy(), self._board_lag(twist))
         if self.settings.output == "torque" and now.path == "setpoint":
             d.select_torque_path()
+        if now == Mode.STOPPING:
+            self._stopping_since = self.devices.clock.now()
+            self._stop_when_at_rest()  # (already at rest: the stop's own mode at once)
+            return
         if now.force_control and not before.force_control:
             self.force_law.reset()
         if now == Mode.HOME:

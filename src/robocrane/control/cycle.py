@@ -181,6 +181,7 @@ class Cycle:
         self.profile = TwistProfile(crane, self.dt, self.target, self.shaped)
         self.frame = -1
         """The frame the shaped command is in (−1: none yet: the next cycle re-seeds)."""
+        self.hand_over_rate: FloatArray | None = None
         self.clearance = ClearanceModel(crane, payload_half, self.coms[1],
                                         every=s.clearance_every, period_s=self.dt)
         self.damper_gain = qp.damper_gain(crane, s)
@@ -263,7 +264,12 @@ class Cycle:
         (at rest in that motion's rate)."""
         c = np.empty(6)
         decide.twist_in_frame(self.xi_prev, frame, self.pose_cmd, self.tool_pose, c)
-        self.profile.reset(c)
+        r = None
+        if self.hand_over_rate is not None:
+            r = np.empty(6)
+            decide.twist_in_frame(self.hand_over_rate, frame, self.pose_cmd, self.tool_pose, r)
+            self.hand_over_rate = None
+        self.profile.reset(c, r)
         self.taken[:] = c
         self.frame = frame
 
@@ -331,13 +337,26 @@ class Cycle:
         self._output_stage(self.pack.array)
 
     # -- helpers of the controller ---------------------------------------------------------
-    def hold_here(self, twist: FloatArray | None = None) -> None:
+    def hold_here(self, twist: FloatArray | None = None, rate: FloatArray | None = None,
+                  lead: FloatArray | None = None) -> None:
         """Start the commanded motion afresh from the estimate (servo on, idle, leaving
         the torque path): the commanded pose at the estimate, moving with ``twist`` (at
-        rest when None), the set-points its cable lengths."""
-        self.pose_cmd[:] = self.pose_est
-        self.lengths_next[:] = self.crane.cable_lengths(self.pose_est)
+        rest when None) and changing at ``rate`` (zero when None), the set-points its
+        cable lengths. ``lead`` [m]: the set-points that far ahead of the measured
+        lengths instead (a drive's own profile follows a moving set-point that far
+        behind: starting it there, the drum keeps its speed); the commanded pose is then
+        the pose of those lengths."""
+        if lead is None:
+            self.pose_cmd[:] = self.pose_est
+        else:
+            try:
+                fk = self.crane.forward_kinematics(self.lengths_meas + lead, self.pose_est)
+                self.pose_cmd[:] = fk.pose
+            except RobocraneError:
+                self.pose_cmd[:] = self.pose_est
+        self.lengths_next[:] = self.crane.cable_lengths(self.pose_cmd)
         self.frame = -1  # (the next cycle's shape re-seeds the profile from xi_prev)
+        self.hand_over_rate = rate
         if twist is None:
             self.profile.reset()
             self.xi_prev[:] = 0.0
@@ -345,7 +364,7 @@ class Cycle:
         else:
             self.xi_prev[:] = twist
             self.xi[:] = twist
-        w = self.crane.structure_matrix(self.pose_est)
+        w = self.crane.structure_matrix(self.pose_cmd)
         self.lspeed_prev[:] = -(w.T @ self.xi_prev)
         self.lspeed_cmd[:] = self.lspeed_prev
         self.laccel_cmd[:] = 0.0

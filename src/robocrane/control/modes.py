@@ -29,6 +29,11 @@ command                 effect
                         ``servo``)
 ======================  =====================================================
 
+``stop`` and ``servo-off`` from a moving mode first bring the platform to rest under
+control (``stopping``: the commanded twist shaped to zero within the platform's
+acceleration and jerk limits, under the same QP, limits and exact check), then halt and
+disable the drives; the stop cannot be interrupted (only a fault overrides it).
+
 What each mode does is a row of :class:`Mode` (its path through the cycle, where its
 twist comes from, whether only ``reset`` leaves it, whether it regulates the contact
 force, whether entering it disables the drives): adding a mode is one member there
@@ -104,6 +109,7 @@ class Mode(IntEnum):
     STOPPED = (5, "idle", "none", True, False, True)
     FAULT = (6, "idle", "none", True, False, False)
     GOTO = (7, "setpoint", "target", False, False, False)
+    STOPPING = (8, "setpoint", "none", True, False, False)
 
     @property
     def path(self) -> Path:
@@ -189,7 +195,8 @@ class Command:
 
 COMMANDS: tuple[Command, ...] = (
     Command("servo", "servo on: rate-position control from the current pose", "mode", _servo),
-    Command("servo-off", "drives disabled, brakes on", "mode", lambda m: Mode.OFF),
+    Command("servo-off", "to rest under control, then drives disabled, brakes on", "mode",
+            lambda m: Mode.STOPPING if m.moves else Mode.OFF),
     Command("rate-zero", "the rate (throttle) to 0", "rate"),
     Command("rate-down", "the rate down by one step", "rate"),
     Command("rate-up", "the rate up by one step", "rate"),
@@ -209,10 +216,10 @@ COMMANDS: tuple[Command, ...] = (
             takes_argument=True),
     Command("stiffness-gains", "the stiffness mode's spring := KT,KR [N/m, N·m/rad]",
             "parameter", takes_argument=True),
-    Command("stop", "zero commands, drives disabled, terminated", "mode",
-            lambda m: Mode.STOPPED),
+    Command("stop", "zero commands, to rest under control, drives disabled, terminated",
+            "mode", lambda m: Mode.STOPPING if m.moves else Mode.STOPPED),
     Command("reset", "clear a latched fault or a stop (drives stay off)", "mode",
-            lambda m: Mode.OFF if m.latched else None),
+            lambda m: Mode.OFF if m.latched and m != Mode.STOPPING else None),
 )
 """Every command the controller knows (the module docstring's table)."""
 
@@ -293,6 +300,8 @@ class ModeState:
         force_setpoint_n: the contact force the force mode regulates to [N].
         stiffness_n_m, stiffness_nm_rad: the stiffness mode's spring.
         goal_xyzrpy: the go-to move's target pose (x, y, z, rx, ry, rz).
+        stop_to: the mode ``stopping`` ends in (``off`` after servo-off, else
+            ``stopped``).
         refusal: why the last command was refused ("" when it took effect).
         events: a log of mode changes ``(t_s, text)`` (appended outside the cycle's
             hot path: only when a command or fault arrives).
@@ -311,6 +320,7 @@ class ModeState:
     stiffness_n_m: float = 2.0e4
     stiffness_nm_rad: float = 2.0e4
     goal_xyzrpy: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    stop_to: Mode = Mode.STOPPED
     refusal: str = ""
     force_range_n: float = 1.0e5
     events: list[tuple[float, str]] = field(default_factory=list)
@@ -328,6 +338,9 @@ class ModeState:
         cmd, arg = parsed
         m = self.mode
         self.refusal = ""
+        if m == Mode.STOPPING:
+            self.refusal = f"{cmd.name}: the platform is stopping (a stop is not interrupted)"
+            return False
         if m.latched and cmd.name != "reset":
             self.refusal = f"{cmd.name}: only reset leaves {m.label}"
             return False
@@ -340,6 +353,8 @@ class ModeState:
                 return False
             if cmd.name == "goto":
                 self.goal_xyzrpy = numbers(arg, 6) or self.goal_xyzrpy
+            elif nxt == Mode.STOPPING:
+                self.stop_to = Mode.OFF if cmd.name == "servo-off" else Mode.STOPPED
             self.mode = nxt
             if cmd.name == "reset":
                 self.fault_reason = ""
@@ -357,6 +372,18 @@ class ModeState:
         if ok:
             self.events.append((t_s, f"{name} -> {self.mode.label}"))
         return ok
+
+    def next_mode(self, name: str) -> Mode | None:
+        """The mode a command would switch to now (None: it is no mode command, or it is
+        not allowed now); changes nothing."""
+        parsed = parse_command(name)
+        if parsed is None or parsed[0].kind != "mode":
+            return None
+        cmd = parsed[0]
+        if self.mode == Mode.STOPPING or (self.mode.latched and cmd.name != "reset"):
+            return None
+        assert cmd.next_mode is not None
+        return cmd.next_mode(self.mode)
 
     def _parameter(self, name: str, arg: str) -> bool:
         values = numbers(arg, ARGUMENT_COUNTS[name])

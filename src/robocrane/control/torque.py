@@ -115,6 +115,8 @@ class TorquePaths:
         """The twist estimate low-passed over :data:`TWIST_FILTER_S` (the hand-over to
         set-point control starts from it)."""
         self._alpha = cycle.dt / (TWIST_FILTER_S + cycle.dt)
+        self.rate_filtered = np.zeros(6)
+        self._twist_prev = np.zeros(6)
         self.pose_ref = np.array(crane.home)
         self._zero6 = np.zeros(6)
         self._tension_qp: DaqpSolver | None = None
@@ -145,6 +147,8 @@ class TorquePaths:
         self.tau_int[:] = 0.0
         self.t_int[:] = 0.0
         self.twist_filtered[:] = 0.0
+        self.rate_filtered[:] = 0.0
+        self._twist_prev[:] = 0.0
         self.pose_ref[:] = self.c.pose_cmd
 
     # -- the set-point modes' torque output --------------------------------------------
@@ -214,6 +218,9 @@ class TorquePaths:
         except np.linalg.LinAlgError:
             self.twist_est[:] = 0.0
         self.twist_filtered += self._alpha * (self.twist_est - self.twist_filtered)
+        self.rate_filtered += self._alpha * ((self.twist_filtered - self._twist_prev) / dt
+                                             - self.rate_filtered)
+        self._twist_prev[:] = self.twist_filtered
         e_p = self.pose_ref[:3, 3] - c.pose_est[:3, 3]
         e_r = log_so3(self.pose_ref[:3, :3] @ c.pose_est[:3, :3].T)
         m = cr.total_mass(self.payload_mass)

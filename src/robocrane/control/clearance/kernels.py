@@ -305,11 +305,13 @@ def clearance_frames(pose, exits, attach_local, fixed_local, attach, seg_len, fi
 
 
 @kernel(error_model="python")
-def clearance_gradient(w_obs, w_body, normal, cable, pose, attach, exits, out,
+def clearance_gradient(w_obs, w_body, normal, dist, cable, pose, attach, exits, out,
                        row):  # pragma: no cover - compiled
-    """Twist gradient ``out[row] (6,)`` of one pair's distance from its witness points
-    (obstacle, body): the unit normal ``n`` from the obstacle's point to the body's
-    (``normal`` when they coincide) and, for a platform-fixed body (``cable < 0``),
+    """Twist gradient ``out[row] (6,)`` of one pair's distance ``dist`` from its witness
+    points (obstacle, body): the unit normal ``n`` from the obstacle's point to the
+    body's — reversed when they overlap (``dist < 0``: each witness then lies inside the
+    other body, so their difference points into the obstacle) — (``normal`` when they
+    coincide) and, for a platform-fixed body (``cable < 0``),
     ``(n, (w_body − p) × n)``; for cable ``cable``, whose exit point is fixed, the
     same at the attachment point scaled by the witness's fraction along the cable.
     Returns False when the witness points coincide and ``normal`` is not finite."""
@@ -318,6 +320,8 @@ def clearance_gradient(w_obs, w_body, normal, cable, pose, attach, exits, out,
     nz = w_body[2] - w_obs[2]
     nn = math.sqrt(nx * nx + ny * ny + nz * nz)
     if nn > 1e-12:
+        if dist < 0.0:
+            nn = -nn
         nx, ny, nz = nx / nn, ny / nn, nz / nn
     else:
         nx, ny, nz = normal[0], normal[1], normal[2]

@@ -381,7 +381,7 @@ class ClearanceModel:
         w_obs = res.getNearestPoint1()
         w_body = res.getNearestPoint2()
         exits = self.crane.base_points
-        if not clearance_gradient(w_obs, w_body, self._nan3, cable, pose, self._attach, exits,
+        if not clearance_gradient(w_obs, w_body, self._nan3, d, cable, pose, self._attach, exits,
                                   t.grad, p):
-            clearance_gradient(w_obs, w_body, np.asarray(res.normal, dtype=np.float64),
+            clearance_gradient(w_obs, w_body, np.asarray(res.normal, dtype=np.float64), d,
                                cable, pose, self._attach, exits, t.grad, p)

@@ -107,12 +107,18 @@ class TwistProfile:
         self._acc[:] = self._inp.current_acceleration
         return self._acc
 
-    def reset(self, twist: FloatArray | None = None) -> None:
-        """Start from ``twist`` (at rest when None) with zero rate."""
+    def reset(self, twist: FloatArray | None = None, rate: FloatArray | None = None) -> None:
+        """Start from ``twist`` (at rest when None) changing at ``rate`` (zero when None;
+        clipped to the acceleration limits)."""
         inp = self._inp
         inp.current_position = self._zeros
         inp.current_velocity = self._zeros if twist is None else [float(x) for x in twist]
-        inp.current_acceleration = self._zeros
+        if rate is None:
+            inp.current_acceleration = self._zeros
+        else:
+            a = self.max_acceleration
+            inp.current_acceleration = [min(a[i], max(-a[i], float(rate[i])))
+                                        for i in range(6)]
         inp.target_acceleration = self._zeros
         self.out[:] = 0.0 if twist is None else twist
 
