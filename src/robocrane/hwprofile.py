@@ -31,14 +31,28 @@ from robocrane.errors import ConfigError
 DriveBackend = Literal["sim", "canopen"]
 TorqueBackend = Literal["sim", "canopen"]
 AnalogBackend = Literal["sim", "canopen", "none"]
-OperatorBackend = Literal["scripted", "spaceball", "stewart-joystick", "none"]
+OperatorBackend = Literal["scripted", "spaceball", "spacenavd", "stewart-joystick", "none"]
 ClockBackend = Literal["sim", "monotonic"]
 
 DRIVE_BACKENDS: tuple[DriveBackend, ...] = ("sim", "canopen")
 TORQUE_BACKENDS: tuple[TorqueBackend, ...] = ("sim", "canopen")
 ANALOG_BACKENDS: tuple[AnalogBackend, ...] = ("sim", "canopen", "none")
-OPERATOR_BACKENDS: tuple[OperatorBackend, ...] = ("scripted", "spaceball", "stewart-joystick",
-                                                  "none")
+OPERATOR_BACKENDS: tuple[OperatorBackend, ...] = ("scripted", "spaceball", "spacenavd",
+                                                  "stewart-joystick", "none")
+AbortConnection = Literal["quick-stop", "disable-voltage", "fault"]
+ABORT_CONNECTION: tuple[AbortConnection, ...] = ("quick-stop", "disable-voltage", "fault")
+"""What a drive does by itself when it loses the master (0x6007 = 3, 2, 1)."""
+ReferenceMethod = Literal["at-home", "homing"]
+REFERENCE_METHODS: tuple[ReferenceMethod, ...] = ("at-home", "homing")
+EstopSource = Literal["none", "drive-input"]
+ESTOP_SOURCES: tuple[EstopSource, ...] = ("none", "drive-input")
+CIA402_HOMING_METHODS: frozenset[int] = frozenset([*range(1, 36), 37])
+"""CiA 402 homing methods (0x6098) the profile accepts."""
+DEFAULT_SPACENAVD_SOCKET = "/var/run/spnav.sock"
+"""Where spacenavd listens (libspnav's default; the daemon's ``socket`` setting)."""
+CANOPEN_HEARTBEAT_S = 0.5
+"""Default ``timeouts.heartbeat_s`` with CANopen drives: drives beat every 125 ms,
+lost after 0.5 s (0.1 s failed at start-up on a loaded host)."""
 CLOCK_BACKENDS: tuple[ClockBackend, ...] = ("sim", "monotonic")
 
 DEFAULT_BUTTONS: MappingProxyType[int, str] = MappingProxyType(dict(SEED_BUTTONS))
@@ -73,6 +87,17 @@ class CanopenSettings:
             model, per drive (velocities and accelerations scale alike); 1 when
             the drive reads the cable encoder itself.
         sync_period_s: SYNC (PDO exchange) period [s]; None: the control period.
+        eds: per drive an EDS/DCF file describing its object dictionary (absolute
+            paths), or () for the built-in CiA 402 dictionary.
+        master_node_id: the controller's node id (its heartbeat COB-ID 0x700 + id).
+        master_heartbeat_s: the controller's heartbeat period [s].
+        master_timeout_s: the drives' consumer-heartbeat time (0x1016) [s]: a drive
+            that hears no controller heartbeat this long acts on ``abort_connection``.
+        abort_connection: 0x6007: what a drive does by itself when it loses the master.
+        sync_watchdog: write the SYNC period to 0x1006 so the drives supervise SYNC.
+        limit_switches: act on the drives' limit-switch inputs (0x60FD bits 0/1).
+        software_limits_m: ``(min, max)`` cable length written as software position
+            limits (0x607D) [m], or None for the model's range.
     """
 
     interface: str
@@ -81,6 +106,14 @@ class CanopenSettings:
     node_ids: tuple[int, ...]
     units_per_count: tuple[float, ...] = (1.0,) * N_DRIVES
     sync_period_s: float | None = None
+    eds: tuple[str, ...] = ()
+    master_node_id: int = 127
+    master_heartbeat_s: float = 0.1
+    master_timeout_s: float = 0.5
+    abort_connection: AbortConnection = "quick-stop"
+    sync_watchdog: bool = True
+    limit_switches: bool = True
+    software_limits_m: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -170,6 +203,72 @@ class OperatorConfig:
     port: str = ""
     baudrate: int = 9600
     joystick_model: str = ""
+    socket: str = DEFAULT_SPACENAVD_SOCKET
+    mapping: InputMapping | None = None
+    calibration: str = ""
+
+
+@dataclass(frozen=True)
+class InputMapping:
+    """``[operator]`` mapping fields of the 6-DOF devices (Spaceball, spacenavd, Stewart).
+
+    Attributes:
+        dead_zone: per device axis fraction of full scale [0, 1) that reads zero.
+        full_scale: device units that read 1.0 per device axis (None: the driver's).
+        permutation: crane axis i takes device axis ``permutation[i]`` (0-based here,
+            1..6 in the file).
+        signs: ±1 per crane axis, after the permutation.
+        scales: per crane axis gain ≥ 0 (None: 1).
+    """
+
+    dead_zone: tuple[float, ...] | None = None
+    full_scale: tuple[float, ...] | None = None
+    permutation: tuple[int, ...] | None = None
+    signs: tuple[float, ...] | None = None
+    scales: tuple[float, ...] | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class ReferenceConfig:
+    """``[reference]``: how the drives' counts are tied to cable lengths.
+
+    Attributes:
+        file: the reference file (absolute path), written by ``robocrane home``.
+        method: ``"at-home"`` (the crane stands at the model's home pose when
+            referenced) or ``"homing"`` (each drive runs CiA 402 homing).
+        homing_method: 0x6098 for ``homing``.
+        homing_speeds_m_s: 0x6099 (search for switch, search for zero) [m/s of cable].
+        homing_accel_m_s2: 0x609A [m/s²].
+        homing_lengths_m: per cable its length when its drive stands at the homing
+            mark [m] (``homing`` only).
+        homing_timeout_s: longest homing run [s].
+        tolerance_m: at start-up a drive whose position differs from the one last
+            saved in the file by more than this has lost the reference [m].
+    """
+
+    file: str
+    method: ReferenceMethod = "at-home"
+    homing_method: int = 37
+    homing_speeds_m_s: tuple[float, float] = (0.02, 0.005)
+    homing_accel_m_s2: float = 0.1
+    homing_lengths_m: FloatArray | None = None
+    homing_timeout_s: float = 120.0
+    tolerance_m: float = 0.02
+
+
+@dataclass(frozen=True)
+class EstopConfig:
+    """``[estop]``: the emergency-stop / safe-torque-off input.
+
+    Attributes:
+        source: ``"none"`` or ``"drive-input"`` (a bit of the drives' 0x60FD).
+        input_bit: the 0x60FD bit (3: CiA 402's interlock; 16..31 manufacturer inputs).
+        drives: the drives (0-based) the input is wired to.
+    """
+
+    source: EstopSource = "none"
+    input_bit: int = 3
+    drives: tuple[int, ...] = tuple(range(N_DRIVES))
 
 
 @dataclass(frozen=True)
@@ -253,6 +352,8 @@ class HardwareProfile:
     timeouts: Timeouts = field(default_factory=Timeouts)
     buttons: MappingProxyType[int, str] = field(default_factory=lambda: DEFAULT_BUTTONS)
     calibration: Calibration | None = None
+    reference: ReferenceConfig | None = None
+    estop: EstopConfig = field(default_factory=EstopConfig)
 
     @property
     def uses_sim(self) -> bool:
@@ -341,9 +442,132 @@ def _drives(root: _Table) -> DrivesConfig:
             tuple(int(x) for x in ids),
             tuple(float(x) for x in upc),
             sync,
+            **_canopen_supervision(t, ids),
         )
     t.finish()
     return DrivesConfig(backend, ferr, canopen)
+
+
+def _relative_path(t: _Table, value: str) -> str:
+    """A path from a profile, relative to the profile's directory unless absolute."""
+    p = Path(value).expanduser()
+    if not p.is_absolute() and t.file not in ("", "<string>"):
+        p = Path(t.file).resolve().parent / p
+    return str(p)
+
+
+def _canopen_supervision(t: _Table, ids: list[int]) -> dict[str, Any]:
+    """The ``[drives]`` fields of commissioning: EDS, master supervision, limits."""
+    out: dict[str, Any] = {}
+    eds = t.raw("eds", None)
+    if eds is not None:
+        names = [eds] * N_DRIVES if isinstance(eds, str) else eds
+        if (not isinstance(names, list) or len(names) != N_DRIVES
+                or not all(isinstance(x, str) and x for x in names)):
+            raise t.fail("eds", f"must be a file name or an array of {N_DRIVES} file names, "
+                         f"got {eds!r}")
+        out["eds"] = tuple(_relative_path(t, x) for x in names)
+    master = t.integer("master_node_id", 127, minimum=1, maximum=127)
+    if master in ids:
+        raise t.fail("master_node_id", f"node id {master} is already a drive's")
+    out["master_node_id"] = master
+    hb = t.number("master_heartbeat_s", 0.1, minimum=0.01, maximum=1.0)
+    tmo = t.number("master_timeout_s", 0.5, minimum=0.05, maximum=10.0)
+    if tmo < 2.0 * hb:
+        raise t.fail("master_timeout_s", f"must be at least twice master_heartbeat_s "
+                     f"({2.0 * hb:g} s), got {tmo:g}")
+    out["master_heartbeat_s"], out["master_timeout_s"] = hb, tmo
+    out["abort_connection"] = t.string("abort_connection", "quick-stop",
+                                       choices=ABORT_CONNECTION)
+    out["sync_watchdog"] = t.boolean("sync_watchdog", True)
+    out["limit_switches"] = t.boolean("limit_switches", True)
+    if t.has("software_limits_m"):
+        lo, hi = (float(x) for x in t.array("software_limits_m", (2,), positive=True))
+        if not lo < hi:
+            raise t.fail("software_limits_m", f"must be [min, max] with min < max, got "
+                         f"[{lo:g}, {hi:g}]")
+        out["software_limits_m"] = (lo, hi)
+    else:
+        t.raw("software_limits_m", None)
+    return out
+
+
+def _reference(root: _Table, drives: DrivesConfig) -> ReferenceConfig | None:
+    if drives.backend != "canopen":
+        if root.has("reference"):
+            raise root.fail("reference", "a position reference is for canopen drives only")
+        root.raw("reference", None)
+        return None
+    t = root.table("reference", required=False)
+    stem = Path(root.file).stem if root.file not in ("", "<string>") else "profile"
+    cfg = ReferenceConfig(
+        file=_relative_path(t, t.string("file", f"{stem}.reference.json")),
+        method=cast(ReferenceMethod, t.string("method", "at-home", choices=REFERENCE_METHODS)),
+        tolerance_m=t.number("tolerance_m", 0.02, positive=True, maximum=1.0),
+    )
+    if cfg.method == "homing":
+        method = t.integer("homing_method", 37, minimum=1, maximum=37)
+        if method not in CIA402_HOMING_METHODS:
+            raise t.fail("homing_method", "CiA 402 homing methods are 1..35 and 37")
+        speeds = t.array("homing_speeds_m_s", (2,), [0.02, 0.005], positive=True)
+        lengths = t.array("homing_lengths_m", (N_DRIVES,), positive=True)
+        cfg = replace(cfg, homing_method=method,
+                      homing_speeds_m_s=(float(speeds[0]), float(speeds[1])),
+                      homing_accel_m_s2=t.number("homing_accel_m_s2", 0.1, positive=True),
+                      homing_lengths_m=lengths,
+                      homing_timeout_s=t.number("homing_timeout_s", 120.0, minimum=1.0,
+                                                maximum=3600.0))
+    t.finish()
+    return cfg
+
+
+def _estop(root: _Table, drives: DrivesConfig) -> EstopConfig:
+    if not root.has("estop"):
+        root.raw("estop", None)
+        return EstopConfig()
+    t = root.table("estop")
+    source = cast(EstopSource, t.string("source", "none", choices=ESTOP_SOURCES))
+    if source == "drive-input" and drives.backend != "canopen":
+        raise t.fail("source", "\"drive-input\" needs canopen drives")
+    bit = t.integer("input_bit", 3, minimum=0, maximum=31)
+    wired = t.raw("drives", list(range(1, N_DRIVES + 1)))
+    if (not isinstance(wired, list) or not wired
+            or not all(isinstance(x, int) and not isinstance(x, bool) and 1 <= x <= N_DRIVES
+                       for x in wired) or len(set(wired)) != len(wired)):
+        raise t.fail("drives", f"must list distinct drives 1..{N_DRIVES}, got {wired!r}")
+    t.finish()
+    return EstopConfig(source, bit, tuple(int(x) - 1 for x in wired))
+
+
+def _mapping(t: _Table) -> InputMapping:
+    """The axis-mapping fields shared by the 6-DOF operator devices."""
+    def six(key: str, *, positive: bool = False, nonnegative: bool = False
+            ) -> tuple[float, ...] | None:
+        if not t.has(key):
+            t.raw(key, None)
+            return None
+        a = t.array(key, (N_DRIVES,), positive=positive, nonnegative=nonnegative,
+                    broadcast_scalar=True)
+        return tuple(float(x) for x in a)
+
+    dz = six("dead_zone", nonnegative=True)
+    if dz is not None and not all(v < 1.0 for v in dz):
+        raise t.fail("dead_zone", f"must be in [0, 1), got {list(dz)}")
+    perm = None
+    if t.has("permutation"):
+        v = t.raw("permutation")
+        if (not isinstance(v, list) or sorted(v) != list(range(1, 7))
+                or any(isinstance(x, bool) for x in v)):
+            raise t.fail("permutation", f"must be the device axes 1..6 in crane-axis order "
+                         f"(a permutation of 1..6), got {v!r}")
+        perm = tuple(int(x) - 1 for x in v)
+    else:
+        t.raw("permutation", None)
+    signs = six("signs")
+    if signs is not None and any(x not in (1.0, -1.0) for x in signs):
+        raise t.fail("signs", f"each sign must be 1 or -1, got {list(signs)}")
+    return InputMapping(dz, six("full_scale", positive=True), perm, signs,
+                        six("scales", nonnegative=True))
 
 
 def _torque(root: _Table) -> TorqueConfig:
@@ -394,11 +618,27 @@ def _operator(root: _Table) -> OperatorConfig:
     backend = cast(OperatorBackend, _choice(t, "backend", OPERATOR_BACKENDS))
     if backend == "spaceball":
         cfg = OperatorConfig(backend, port=t.string("port"),
-                             baudrate=t.integer("baudrate", 9600, minimum=300, maximum=115200))
+                             baudrate=t.integer("baudrate", 9600, minimum=300, maximum=115200),
+                             mapping=_mapping(t))
         if not cfg.port:
             raise t.fail("port", "must name a serial port (e.g. \"/dev/ttyS0\")")
+    elif backend == "spacenavd":
+        cfg = OperatorConfig(backend, socket=t.string("socket", DEFAULT_SPACENAVD_SOCKET),
+                             mapping=_mapping(t))
+        if not cfg.socket:
+            raise t.fail("socket", f"must name spacenavd's socket (e.g. "
+                         f"\"{DEFAULT_SPACENAVD_SOCKET}\")")
     elif backend == "stewart-joystick":
-        cfg = OperatorConfig(backend, joystick_model=t.string("model", "stewart-joystick"))
+        cal = t.raw("calibration", "")
+        if not isinstance(cal, str):
+            raise t.fail("calibration", f"must be a file name, got {cal!r}")
+        cfg = OperatorConfig(backend, joystick_model=t.string("model", "stewart-joystick"),
+                             mapping=_mapping(t),
+                             calibration=_relative_path(t, cal) if cal else "")
+        m = cfg.mapping
+        if m is not None and (m.full_scale is not None or m.scales is not None):
+            raise t.fail("full_scale" if m.full_scale is not None else "scales",
+                         "the Stewart joystick's full scale is its model's full_scale_m/_rad")
     else:
         cfg = OperatorConfig(backend)
     t.finish()
@@ -513,7 +753,8 @@ def load_hw_profile_data(data: dict[str, Any], file: str = "<string>") -> Hardwa
     tt = root.table("timeouts", required=False)
     timeouts = Timeouts(
         tt.number("operator_timeout_s", 0.25, positive=True),
-        tt.number("heartbeat_s", 0.1, positive=True),
+        tt.number("heartbeat_s", CANOPEN_HEARTBEAT_S if drives.backend == "canopen" else 0.1,
+                  positive=True),
     )
     if timeouts.operator_timeout_s < period:
         raise tt.fail("operator_timeout_s", f"must be at least the control period ({period:g} s)")
@@ -522,6 +763,8 @@ def load_hw_profile_data(data: dict[str, Any], file: str = "<string>") -> Hardwa
     tt.finish()
     buttons = _buttons(root)
     calibration = _calibration(root)
+    reference = _reference(root, drives)
+    estop = _estop(root, drives)
     root.finish()
 
     def need_sim_drives(section: str, what: str) -> None:
@@ -551,6 +794,9 @@ def load_hw_profile_data(data: dict[str, Any], file: str = "<string>") -> Hardwa
             drives.canopen.sync_period_s > timeouts.heartbeat_s):
         raise HardwareProfileError(file, "drives.sync_period_s",
                                    "must not exceed timeouts.heartbeat_s")
+    if drives.canopen is not None and analog.node_id == drives.canopen.master_node_id:
+        raise HardwareProfileError(file, "analog.node_id",
+                                   f"node id {analog.node_id} is drives.master_node_id")
     if operator.backend == "stewart-joystick" and not analog.joystick_channels:
         raise HardwareProfileError(file, "analog.joystick_channels",
                                    "the Stewart joystick needs its six A/D channels")
@@ -568,6 +814,8 @@ def load_hw_profile_data(data: dict[str, Any], file: str = "<string>") -> Hardwa
         timeouts=timeouts,
         buttons=buttons,
         calibration=calibration,
+        reference=reference,
+        estop=estop,
     )
 
 

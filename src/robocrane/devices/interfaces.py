@@ -97,10 +97,22 @@ class DriveFault(IntFlag):
     Informational: it does not stop the drive; cleared by the next good command."""
     COMMUNICATION = 16
     """Link to the drive lost (real backends)."""
+    LIMIT_SWITCH = 32
+    """A winch end-of-travel limit switch is active (CiA 402 0x60FD bits 0/1)."""
+    POSITION_LIMIT = 64
+    """The drive reached a software position limit (0x607D), a backstop beyond the
+    cable-length range the controller keeps to."""
+    ESTOP = 128
+    """The emergency-stop / safe-torque-off input is active. Stays latched while the
+    input is active: :meth:`WinchDrives.reset_faults` clears it only once released."""
+    NOT_REFERENCED = 256
+    """No valid position reference (homing) for the drive: the counts do not say
+    where the cables are. Servo-on latches it; make one with ``robocrane home``."""
 
 
 STOPPING_FAULTS = DriveFault.FOLLOWING_ERROR | DriveFault.AMPLIFIER | DriveFault.ENCODER | (
-    DriveFault.COMMUNICATION
+    DriveFault.COMMUNICATION | DriveFault.LIMIT_SWITCH | DriveFault.POSITION_LIMIT
+    | DriveFault.ESTOP | DriveFault.NOT_REFERENCED
 )
 """The faults that take the motor off and apply the brake."""
 
@@ -111,6 +123,10 @@ FAULT_CODES: dict[int, str] = {
     0x7305: "incremental encoder fault",
     0x8100: "communication error",
     0x8611: "following error",
+    0x8612: "reference limit (software position limit 0x607D reached)",
+    0xFF01: "limit switch active (end of cable travel)",
+    0xFF02: "emergency stop / safe torque off input active (release it, then reset)",
+    0xFF03: "no valid position reference: make one with `robocrane home --hw PROFILE`",
 }
 """Drive error codes reported in :attr:`DriveStatus.fault_code` (CiA 301/402
 emergency codes, which real CANopen drives report verbatim)."""
@@ -121,6 +137,10 @@ FAULT_CODE_OF: dict[DriveFault, int] = {
     DriveFault.ENCODER: 0x7305,
     DriveFault.COMMAND: 0x6320,
     DriveFault.COMMUNICATION: 0x8100,
+    DriveFault.LIMIT_SWITCH: 0xFF01,
+    DriveFault.POSITION_LIMIT: 0x8612,
+    DriveFault.ESTOP: 0xFF02,
+    DriveFault.NOT_REFERENCED: 0xFF03,
 }
 """The error code a backend reports for each fault flag (the most severe wins)."""
 
