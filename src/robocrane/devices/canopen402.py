@@ -89,6 +89,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from robocrane.devices.interfaces import (
+    FAULT_CODE_OF,
     N_DRIVES,
     STOPPING_FAULTS,
     DriveFault,
@@ -116,11 +117,13 @@ __all__ = [
     "CanopenError",
     "Cia402Config",
     "Cia402State",
+    "DriveReference",
     "OpMode",
     "cia401_object_dictionary",
     "cia402_object_dictionary",
     "decode_state",
     "fault_of_code",
+    "load_eds",
     "open_network",
 ]
 
@@ -182,7 +185,34 @@ SW_FAULT: Final = 0x0008
 SW_TARGET_REACHED: Final = 0x0400
 SW_INTERNAL_LIMIT: Final = 0x0800
 SW_SETPOINT_ACK: Final = 0x1000
+SW_HOMING_ATTAINED: Final = 0x1000  # (homing mode)
 SW_FOLLOWING_ERROR: Final = 0x2000
+SW_HOMING_ERROR: Final = 0x2000  # (homing mode)
+
+DIN_NEGATIVE_LIMIT: Final = 0x1
+DIN_POSITIVE_LIMIT: Final = 0x2
+DIN_HOME_SWITCH: Final = 0x4
+DIN_INTERLOCK: Final = 0x8
+"""0x60FD digital input bits (CiA 402): limit switches, home switch, interlock."""
+
+ABORT_CONNECTION_CODES: Final = {"fault": 1, "disable-voltage": 2, "quick-stop": 3}
+"""0x6007 abort connection option codes (CiA 402)."""
+HEARTBEAT_ERROR_CODE: Final = 0x8130
+"""EMCY code of a heartbeat consumer timeout (CiA 301 "life guard or heartbeat error")."""
+SYNC_ERROR_CODE: Final = 0x8100
+"""EMCY code a drive sends when SYNC stops (its 0x1006 watchdog)."""
+RPDO_REFRESH_S: Final = 0.05
+"""A drive whose state does not follow the controlword gets RPDO1 again after this:
+a frame lost on a loaded host (a UDP bus drops, a real bus can) must not leave a
+drive enabled after a stop."""
+CLOSE_DISABLE_TIMEOUT_S: Final = 0.5
+""":meth:`CanopenDrives.close` waits this long for every drive to confirm it is disabled."""
+POSITION_SAVE_PERIOD_S: Final = 0.1
+"""Positions go to the reference file's saver at most this often while they change."""
+SOFT_LIMIT_WINDOW_COUNTS: Final = 50
+"""A drive within this many interface counts of a software limit has reached it."""
+DUPLICATE_LISTEN_S: Final = 0.05
+"""Start-up: how long to listen for a second SDO answer from one node id."""
 
 ERROR_REGISTER_BITS: Final = {0x2: 0x02, 0x3: 0x04, 0x4: 0x08, 0x8: 0x10}
 """Error register (0x1001) bit per EMCY code class (current, voltage,
@@ -213,6 +243,7 @@ class OpMode(IntEnum):
     NONE = 0
     PROFILE_POSITION = 1
     PROFILE_VELOCITY = 3
+    HOMING = 6
     CYCLIC_SYNC_POSITION = 8
     CYCLIC_SYNC_TORQUE = 10
 
@@ -283,6 +314,7 @@ _OD_VARIABLES: Final = (
     (0x6040, "Controlword", "u16", "rw", 0, True),
     (0x6041, "Statusword", "u16", "ro", 0, True),
     (0x605A, "Quick stop option code", "i16", "rw", 2, False),
+    (0x6007, "Abort connection option code", "i16", "rw", 1, False),
     (0x6060, "Modes of operation", "i8", "rw", 0, True),
     (0x6061, "Modes of operation display", "i8", "ro", 0, True),
     (0x6062, "Position demand value", "i32", "ro", 0, True),
@@ -295,14 +327,19 @@ _OD_VARIABLES: Final = (
     (0x6076, "Motor rated torque", "u32", "rw", 1000, False),
     (0x6077, "Torque actual value", "i16", "ro", 0, True),
     (0x607A, "Target position", "i32", "rw", 0, True),
+    (0x607C, "Home offset", "i32", "rw", 0, False),
     (0x6081, "Profile velocity", "u32", "rw", 10000, True),
     (0x6083, "Profile acceleration", "u32", "rw", 100000, True),
     (0x6084, "Profile deceleration", "u32", "rw", 100000, True),
     (0x6085, "Quick stop deceleration", "u32", "rw", 200000, True),
     (0x6086, "Motion profile type", "i16", "rw", 0, False),
+    (0x6098, "Homing method", "i8", "rw", 0, False),
+    (0x609A, "Homing acceleration", "u32", "rw", 100000, False),
     (0x60F4, "Following error actual value", "i32", "ro", 0, True),
+    (0x60FD, "Digital inputs", "u32", "ro", 0, True),
     (0x60FF, "Target velocity", "i32", "rw", 0, True),
-    (0x6502, "Supported drive modes", "u32", "ro", (1 << 0) | (1 << 2) | (1 << 7) | (1 << 9),
+    (0x6502, "Supported drive modes", "u32", "ro",
+     (1 << 0) | (1 << 2) | (1 << 5) | (1 << 7) | (1 << 9),
      False),
 )
 """The objects of :func:`cia402_object_dictionary` (index, name, type, access,
@@ -335,6 +372,11 @@ def _communication_od(node_id: int, device_type: int) -> canopen.ObjectDictionar
     od.add_object(var("Device type", 0x1000, 0, "u32", "ro", device_type))
     od.add_object(var("Error register", 0x1001, 0, "u8", "ro", 0, True))
     od.add_object(var("Producer heartbeat time", 0x1017, 0, "u16", "rw", 0))
+    od.add_object(var("Communication cycle period", 0x1006, 0, "u32", "rw", 0))
+    hb = ODRecord("Consumer heartbeat time", 0x1016)
+    hb.add_member(var("Highest sub-index supported", 0x1016, 0, "u8", "const", 1))
+    hb.add_member(var("Consumer heartbeat time 1", 0x1016, 1, "u32", "rw", 0))
+    od.add_object(hb)
     for base, cob, label in ((0x1400, 0x200, "RPDO"), (0x1800, 0x180, "TPDO")):
         for n in range(4):
             rec = ODRecord(f"{label}{n + 1} communication parameter", base + n)
@@ -373,6 +415,16 @@ def cia402_object_dictionary(node_id: int) -> canopen.ObjectDictionary:
     for index, name, kind, access, default, mappable in _OD_VARIABLES:
         if index >= 0x2000:
             od.add_object(var(name, index, 0, kind, access, default, mappable))
+    for index, name, subs in (
+            (0x607D, "Software position limit", (("Min position limit", "i32", -0x80000000),
+                                                 ("Max position limit", "i32", 0x7FFFFFFF))),
+            (0x6099, "Homing speeds", (("Speed during search for switch", "u32", 1000),
+                                       ("Speed during search for zero", "u32", 100)))):
+        rec = ODRecord(name, index)
+        rec.add_member(var("Highest sub-index supported", index, 0, "u8", "const", 2))
+        for k, (sub_name, kind, default) in enumerate(subs, start=1):
+            rec.add_member(var(sub_name, index, k, kind, "rw", default))
+        od.add_object(rec)
     ip = ODRecord("Interpolation time period", 0x60C2)
     ip.add_member(var("Highest sub-index supported", 0x60C2, 0, "u8", "const", 2))
     ip.add_member(var("Interpolation time period value", 0x60C2, 1, "u8", "rw", 1))
@@ -399,6 +451,93 @@ def cia401_object_dictionary(node_id: int) -> canopen.ObjectDictionary:
     return od
 
 
+REQUIRED_OBJECTS: Final = (
+    (0x1000, "device type", "identification"),
+    (0x1017, "producer heartbeat time", "supervision of the drive"),
+    (0x603F, "error code", "fault reports"),
+    (0x6040, "controlword", "the CiA 402 state machine"),
+    (0x6041, "statusword", "the CiA 402 state machine"),
+    (0x605A, "quick stop option code", "stops"),
+    (0x6060, "modes of operation", "op modes"),
+    (0x6061, "modes of operation display", "op modes"),
+    (0x6064, "position actual value", "feedback"),
+    (0x6065, "following error window", "the following-error fault"),
+    (0x6066, "following error time out", "the following-error fault"),
+    (0x606C, "velocity actual value", "feedback"),
+    (0x6071, "target torque", "the torque path"),
+    (0x6076, "motor rated torque", "torque scaling"),
+    (0x6077, "torque actual value", "feedback"),
+    (0x607A, "target position", "position modes"),
+    (0x6081, "profile velocity", "profile position"),
+    (0x6083, "profile acceleration", "profiles"),
+    (0x6084, "profile deceleration", "profiles and the halt"),
+    (0x6085, "quick stop deceleration", "stops"),
+    (0x6086, "motion profile type", "profiles"),
+    (0x60C2, "interpolation time period", "cyclic synchronous modes"),
+    (0x60F4, "following error actual value", "feedback"),
+    (0x60FF, "target velocity", "profile velocity"),
+    (0x607D, "software position limit", "software position limits"),
+    (0x60FD, "digital inputs", "limit switches and the e-stop input"),
+    *((0x1400 + n, f"RPDO{n + 1} communication parameter", "PDO mapping") for n in range(4)),
+    *((0x1600 + n, f"RPDO{n + 1} mapping parameter", "PDO mapping") for n in range(4)),
+    *((0x1800 + n, f"TPDO{n + 1} communication parameter", "PDO mapping") for n in range(4)),
+    *((0x1A00 + n, f"TPDO{n + 1} mapping parameter", "PDO mapping") for n in range(4)),
+)
+"""Objects the driver needs in a drive's object dictionary (index, name, what for)."""
+SUPERVISION_OBJECTS: Final = (
+    (0x1016, "consumer heartbeat time", "the drives' supervision of the controller"),
+    (0x6007, "abort connection option code", "the drives' supervision of the controller"),
+)
+SYNC_WATCHDOG_OBJECTS: Final = (
+    (0x1006, "communication cycle period", "the drives' SYNC watchdog (drives.sync_watchdog)"),
+)
+HOMING_OBJECTS: Final = (
+    (0x607C, "home offset", "homing"),
+    (0x6098, "homing method", "homing"),
+    (0x6099, "homing speeds", "homing"),
+    (0x609A, "homing acceleration", "homing"),
+)
+CIA402_PROFILE: Final = 402
+"""Device profile number in the low 16 bits of 0x1000 of a CiA 402 drive."""
+
+
+def load_eds(path: str, node_id: int,
+             needed: Sequence[tuple[int, str, str]] = REQUIRED_OBJECTS) -> canopen.ObjectDictionary:
+    """A drive's object dictionary from an EDS or DCF file, checked for what the driver needs.
+
+    Raises:
+        CanopenError: the file is missing or does not parse, is not a CiA 402
+            device, or lacks an object the driver uses or maps (named).
+    """
+    from canopen.objectdictionary import ODRecord, ODVariable, import_od
+
+    where = f"EDS {path}"
+    try:
+        od = import_od(path, node_id)
+    except FileNotFoundError:
+        raise CanopenError(node_id, f"{where}: no such file (drives.eds)") from None
+    except Exception as exc:  # configparser, value and key errors of a broken file
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise CanopenError(node_id, f"{where}: cannot read it as an EDS/DCF ({first})") from None
+    for index, name, purpose in needed:
+        if index not in od:
+            raise CanopenError(node_id, f"{where} lacks 0x{index:04X} {name} (needed for "
+                               f"{purpose}): wrong EDS, or a drive without it")
+    dev = od[0x1000]
+    device_type = int(dev.default or 0) if isinstance(dev, ODVariable) else 0
+    if device_type & 0xFFFF != CIA402_PROFILE:
+        raise CanopenError(node_id, f"{where}: device type 0x1000 = 0x{device_type:08X} is not "
+                           "a CiA 402 drive (profile 402 in the low 16 bits)")
+    for layout in (*RPDO_LAYOUT, *TPDO_LAYOUT):
+        for index, _bits in layout:
+            obj = od.get(index) if hasattr(od, "get") else od[index]
+            var = obj[0] if isinstance(obj, ODRecord) else obj
+            if index in od and isinstance(var, ODVariable) and not var.pdo_mappable:
+                raise CanopenError(node_id, f"{where}: 0x{index:04X} {var.name} is not "
+                                   "PDO-mappable, but the driver maps it")
+    return od
+
+
 RPDO_LAYOUT: Final = (
     ((0x6040, 16), (0x607A, 32), (0x6060, 8)),
     ((0x60FF, 32), (0x6071, 16)),
@@ -409,7 +548,7 @@ RPDO_LAYOUT: Final = (
 TPDO_LAYOUT: Final = (
     ((0x6041, 16), (0x6064, 32), (0x6061, 8)),
     ((0x606C, 32), (0x6077, 16), (0x603F, 16)),
-    ((0x60F4, 32),),
+    ((0x60F4, 32), (0x60FD, 32)),
 )
 """What each TPDO (1..3) carries; TPDO4 is disabled."""
 _RPDO1 = struct.Struct("<Hib")
@@ -418,7 +557,7 @@ _RPDO3 = struct.Struct("<II")
 _RPDO4 = struct.Struct("<I")
 _TPDO1 = struct.Struct("<Hib")
 _TPDO2 = struct.Struct("<ihH")
-_TPDO3 = struct.Struct("<i")
+_TPDO3 = struct.Struct("<iI")
 
 
 def _i32(x: int) -> int:
@@ -469,6 +608,20 @@ class Cia402Config:
             is given [counts/s²].
         quick_stop_decel_counts_s2: 0x6085 [counts/s²] (default twice the acceleration).
         halt_on_fault: a stopping fault on one drive halts all six at once.
+        master_node_id: the controller's node id: it produces a heartbeat (0x700 + id)
+            every ``master_heartbeat_s`` while its cycle runs, and every drive
+            consumes it (0x1016) with ``master_timeout_s``; None: no supervision of
+            the master.
+        abort_connection: 0x6007 (1 fault, 2 disable voltage, 3 quick stop): what a
+            drive does by itself when the master's heartbeat or SYNC stops.
+        sync_watchdog: write the SYNC period to 0x1006 so the drives supervise SYNC.
+        limit_switches: a rising limit-switch input (0x60FD bits 0/1) is a stopping
+            fault :attr:`DriveFault.LIMIT_SWITCH`.
+        estop_bit: the 0x60FD bit of the emergency-stop / STO input, or None.
+        estop_drives: the drives (0-based) that input is wired to.
+        eds: per drive an EDS/DCF file for its object dictionary, or ().
+        require_reference: :meth:`CanopenDrives.enable` refuses (latching
+            :attr:`DriveFault.NOT_REFERENCED`) until a reference is set.
     """
 
     counter_bits: int = 32
@@ -487,6 +640,16 @@ class Cia402Config:
         default_factory=lambda: np.full(N_DRIVES, 50_000.0))
     quick_stop_decel_counts_s2: FloatArray | None = None
     halt_on_fault: bool = True
+    master_node_id: int | None = 127
+    master_heartbeat_s: float = 0.1
+    master_timeout_s: float = 0.5
+    abort_connection: int = 3
+    sync_watchdog: bool = True
+    limit_switches: bool = True
+    estop_bit: int | None = None
+    estop_drives: tuple[int, ...] = tuple(range(N_DRIVES))
+    eds: tuple[str, ...] = ()
+    require_reference: bool = False
 
     def __post_init__(self) -> None:
         if not 2 <= int(self.counter_bits) <= 62:
@@ -516,11 +679,38 @@ class Cia402Config:
             raise RobocraneError("Cia402Config.sync_period_s must not exceed heartbeat_timeout_s")
         if self.max_torque_permille is not None and not 1 <= self.max_torque_permille <= 0xFFFF:
             raise RobocraneError("Cia402Config.max_torque_permille must be 1..65535")
+        if self.master_node_id is not None and not 1 <= self.master_node_id <= 127:
+            raise RobocraneError("Cia402Config.master_node_id must be 1..127 or None")
+        if not 0 < self.master_heartbeat_s * 2.0 <= self.master_timeout_s:
+            raise RobocraneError("Cia402Config.master_timeout_s must be at least twice "
+                                 "master_heartbeat_s")
+        if self.abort_connection not in (0, 1, 2, 3):
+            raise RobocraneError("Cia402Config.abort_connection must be 0..3 (0x6007)")
+        if self.estop_bit is not None and not 0 <= self.estop_bit <= 31:
+            raise RobocraneError("Cia402Config.estop_bit must be 0..31 (a 0x60FD bit)")
+        if self.eds and len(self.eds) != N_DRIVES:
+            raise RobocraneError(f"Cia402Config.eds: need {N_DRIVES} files or none")
 
     @property
     def link_timeout_s(self) -> float:
         """TPDO1 age that counts as a lost link [s]."""
         return self.heartbeat_timeout_s if self.pdo_timeout_s is None else self.pdo_timeout_s
+
+
+@dataclass(frozen=True)
+class DriveReference:
+    """Where the interface's counts start, and the software limits, per drive.
+
+    Attributes:
+        offset_counts: per drive the interface count of drive position 0: the
+            interface reads ``drive position / units_per_count − offset``, so the
+            model's home pose reads 0 (:mod:`robocrane.devices.reference` makes it).
+        limits_counts: per drive ``(min, max)`` interface counts written as
+            software position limits (0x607D), or None for none.
+    """
+
+    offset_counts: tuple[int, ...]
+    limits_counts: tuple[tuple[int, int], ...] | None = None
 
 
 class _Axis:
@@ -537,6 +727,12 @@ class _Axis:
         # feedback
         self.sw = 0
         self.pos32 = 0
+        self.offset = 0  # interface counts of drive position 0 (the reference)
+        self.limits: tuple[int, int] | None = None  # software limits [drive units]
+        self.din = 0  # 0x60FD digital inputs
+        self.din_prev = 0
+        self.t_sent1 = -math.inf
+        self.homing_start = False
         self.pos = 0  # continuous drive position [drive units]
         self.mode_disp = 0
         self.vel = 0
@@ -589,8 +785,12 @@ class _Axis:
         return decode_state(self.sw)
 
     def counts(self) -> int:
-        """Continuous position in interface counts."""
-        return self.pos if self.upc == 1.0 else round(self.pos / self.upc)
+        """Continuous position in interface counts (from the reference, if any)."""
+        return (self.pos if self.upc == 1.0 else round(self.pos / self.upc)) - self.offset
+
+    def to_drive(self, counts: float) -> int:
+        """Interface counts → drive position units (continuous)."""
+        return round((counts + self.offset) * self.upc)
 
 
 class CanopenDrives:
@@ -628,6 +828,36 @@ class CanopenDrives:
         self._stop = threading.Event()
         self._monitor: threading.Thread | None = None
         self.events: list[tuple[float, str]] = []
+        self.reference: DriveReference | None = None
+        self.reference_problem = "no position reference was given"
+        self.on_positions: Callable[[list[int]], None] | None = None
+        """Called from the monitor thread with the drives' positions [drive units] when
+        they changed (at most every :data:`POSITION_SAVE_PERIOD_S`): the reference
+        file keeps the last known positions for the start-up check."""
+        self._t_cycle = -math.inf
+        self._t_master_hb = -math.inf
+        self._t_saved = -math.inf
+        self._saved: list[int] | None = None
+
+    def set_reference(self, reference: DriveReference | None, problem: str = "") -> None:
+        """Use ``reference`` (call before :meth:`start`; None: none, ``problem`` says why)."""
+        if reference is not None and len(reference.offset_counts) != N_DRIVES:
+            raise RobocraneError("a DriveReference needs one offset per drive")
+        with self._lock:
+            self.reference = reference
+            self.reference_problem = problem or ("" if reference else
+                                                 "no position reference was given")
+            for i, ax in enumerate(self._axes):
+                ax.offset = 0 if reference is None else int(reference.offset_counts[i])
+                lim = None if reference is None or reference.limits_counts is None else (
+                    reference.limits_counts[i])
+                ax.limits = None if lim is None else tuple(  # type: ignore[assignment]
+                    sorted((ax.to_drive(lim[0]), ax.to_drive(lim[1]))))
+
+    def positions_drive_units(self) -> list[int]:
+        """The drives' continuous positions [drive units] (from TPDO1)."""
+        with self._lock:
+            return [int(ax.pos) for ax in self._axes]
 
     # ---------------------------------------------------------------- lifecycle
     @property
@@ -651,13 +881,17 @@ class CanopenDrives:
 
         cfg = self.config
         for ax in self._axes:
-            node = canopen.RemoteNode(ax.node_id, cia402_object_dictionary(ax.node_id))
+            od = (load_eds(cfg.eds[ax.index], ax.node_id, self._needed_objects())
+                  if cfg.eds else cia402_object_dictionary(ax.node_id))
+            node = canopen.RemoteNode(ax.node_id, od)
             node.sdo.RESPONSE_TIMEOUT = SDO_TIMEOUT_S
             node.sdo.MAX_RETRIES = SDO_ATTEMPTS
             self.network.add_node(node)
             ax.node = node
             node.nmt.add_heartbeat_callback(functools.partial(self._on_heartbeat, ax))
             node.emcy.add_callback(functools.partial(self._on_emcy_entry, ax))
+        for ax in self._axes:
+            self._check_one_device(ax)
         for ax in self._axes:
             ax.node.nmt.state = "PRE-OPERATIONAL"
         for ax in self._axes:
@@ -692,7 +926,10 @@ class CanopenDrives:
                 ax.t_hb = max(ax.t_hb, now)
                 self._advance(ax, now)
             self._started = True
-        period = max(MONITOR_MIN_PERIOD_S, cfg.heartbeat_timeout_s / 4.0)
+        period = max(MONITOR_MIN_PERIOD_S, min(cfg.heartbeat_timeout_s / 4.0,
+                                               cfg.master_heartbeat_s / 2.0))
+        self._t_cycle = self._clock()
+        self._send_master_heartbeat(self._clock())
         self._monitor = threading.Thread(target=self._watch, args=(period,),
                                          name="canopen402-monitor", daemon=True)
         self._monitor.start()
@@ -700,13 +937,19 @@ class CanopenDrives:
 
     def close(self) -> None:
         """Disable the drives, stop SYNC and the monitor (and disconnect an owned network)."""
+        if self._started:
+            try:
+                self.disable()
+                self._wait_disabled(CLOSE_DISABLE_TIMEOUT_S)
+            except Exception as exc:  # the bus may already be gone
+                log.warning("closing CANopen drives: %s", exc)
         self._stop.set()
         if self._monitor is not None:
             self._monitor.join(CLOSE_TIMEOUT_S)
             self._monitor = None
+        self._save_positions(self._clock(), force=True)
         if self._started:
             try:
-                self.disable()
                 self.network.sync.stop()
                 for ax in self._axes:
                     ax.node.nmt.state = "PRE-OPERATIONAL"
@@ -718,6 +961,22 @@ class CanopenDrives:
                 self.network.disconnect()
             except Exception as exc:
                 log.warning("disconnecting the CAN network: %s", exc)
+
+    def _wait_disabled(self, timeout_s: float) -> bool:
+        """Until no drive is operation-enabled (RPDO1 re-sent meanwhile); False on timeout."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            with self._lock:
+                on = [ax for ax in self._axes if ax.state == Cia402State.OPERATION_ENABLED]
+                for ax in on:
+                    self._send1(ax, force=True)
+            if not on:
+                return True
+            if time.monotonic() >= deadline:
+                log.warning("CANopen: nodes %s still enabled %.1f s after disable",
+                            [ax.node_id for ax in on], timeout_s)
+                return False
+            time.sleep(min(0.02, timeout_s / 5.0))
 
     def __enter__(self) -> CanopenDrives:
         return self if self._started else self.start()
@@ -820,11 +1079,136 @@ class CanopenDrives:
         self._sdo_write(ax, 0x6081, ax.pvel)
         self._sdo_write(ax, 0x6083, ax.pacc)
         self._sdo_write(ax, 0x6084, ax.pdec)
+        if cfg.master_node_id is not None:
+            ms_t = max(1, min(0xFFFF, round(cfg.master_timeout_s * 1000.0)))
+            self._sdo_write(ax, 0x1016, (cfg.master_node_id << 16) | ms_t, 1)
+            self._sdo_write(ax, 0x6007, int(cfg.abort_connection))
+        if cfg.sync_watchdog:
+            self._sdo_write(ax, 0x1006, max(1, round(cfg.sync_period_s * 1e6)))
+        lo, hi = ax.limits if ax.limits is not None else (-0x80000000, 0x7FFFFFFF)
+        self._sdo_write(ax, 0x607D, max(-0x80000000, lo), 1)
+        self._sdo_write(ax, 0x607D, min(0x7FFFFFFF, hi), 2)
         self._sdo_write(ax, 0x6040, CW_SHUTDOWN if ax.want else CW_DISABLE_VOLTAGE)
         self.set_op_mode_sdo(i, OpMode.PROFILE_POSITION)
         ax.mode = int(OpMode.PROFILE_POSITION)
         ax.sent2, ax.sent3, ax.sent4 = (0, 0), (ax.pvel, ax.pacc), ax.pdec
         self._map_pdos(ax)
+
+    def _needed_objects(self) -> tuple[tuple[int, str, str], ...]:
+        cfg = self.config
+        return (REQUIRED_OBJECTS + (SUPERVISION_OBJECTS if cfg.master_node_id is not None else ())
+                + (SYNC_WATCHDOG_OBJECTS if cfg.sync_watchdog else ()))
+
+    def _check_one_device(self, ax: _Axis) -> None:
+        """One device answers as this node id, and it is the CiA 402 drive its EDS says.
+
+        Two answers to one SDO request (a stale emulator left on a shared UDP group, a
+        second drive with the same id) otherwise show up later as a baffling SDO
+        protocol error ("Unexpected response").
+        """
+        answers: list[bytes] = []
+
+        def count(can_id: int, data: bytearray, timestamp: float) -> None:
+            answers.append(bytes(data))
+
+        self.network.subscribe(0x580 + ax.node_id, count)
+        try:
+            device_type = self._sdo_read(ax, 0x1000)
+            time.sleep(DUPLICATE_LISTEN_S)
+        finally:
+            self.network.unsubscribe(0x580 + ax.node_id, count)
+        if len(answers) > 1:
+            raise CanopenError(ax.node_id, f"{len(answers)} devices answer as node "
+                               f"{ax.node_id}: another drive with that node id, or a stale "
+                               "drive emulator on this bus (with udp_multicast: give each run "
+                               "its own group, see hw/README.md)")
+        if device_type & 0xFFFF != CIA402_PROFILE:
+            raise CanopenError(ax.node_id, f"device type 0x1000 = 0x{device_type:08X} is not a "
+                               "CiA 402 drive: check drives.node_ids")
+        cfg = self.config
+        if cfg.eds:
+            want = int(ax.node.object_dictionary[0x1000].default or 0)
+            if device_type != want:
+                raise CanopenError(ax.node_id, f"the drive reports device type 0x1000 = "
+                                   f"0x{device_type:08X} but its EDS {cfg.eds[ax.index]} says "
+                                   f"0x{want:08X}: wrong EDS or wrong node id")
+
+    def home(self, method: int, speeds_units_s: tuple[float, float], accel_units_s2: float,
+             offset_units: int = 0, timeout_s: float = 120.0,
+             progress: Callable[[str], None] | None = None) -> list[int]:
+        """CiA 402 homing (mode 6) of all six drives at once; returns their positions after.
+
+        Writes 0x6098 (method), 0x6099 (speeds), 0x609A (acceleration) and 0x607C
+        (home offset) [drive units], enables the drives in homing mode, starts homing
+        (controlword bit 4) and waits for "homing attained" (statusword bit 12) with
+        "target reached" (bit 10) on every drive; then disables them and returns to
+        profile position. Blocking: a commissioning step, not the cycle.
+
+        Raises:
+            CanopenError: a drive reports a homing error (bit 13), faults, or does not
+                finish within ``timeout_s``.
+        """
+        if not self._started:
+            raise CanopenError(0, "start() the drives before homing")
+        say = progress or (lambda text: None)
+        for ax in self._axes:
+            self._sdo_write(ax, 0x6098, int(method))
+            self._sdo_write(ax, 0x6099, _u32(speeds_units_s[0]), 1)
+            self._sdo_write(ax, 0x6099, _u32(speeds_units_s[1]), 2)
+            self._sdo_write(ax, 0x609A, _u32(accel_units_s2))
+            self._sdo_write(ax, 0x607C, _i32(offset_units))
+        with self._lock:
+            now = self._clock()
+            for ax in self._axes:
+                ax.mode, ax.mode_since = int(OpMode.HOMING), now
+                ax.iface, ax.homing_start = DriveMode.POSITION, False
+                ax.want, ax.want_since = True, now
+                self._send1(ax)
+        try:
+            for i in range(N_DRIVES):
+                self.set_op_mode_sdo(i, OpMode.HOMING)
+            if not self.wait_until(lambda st: bool(st.enabled.all()), ENABLE_TIMEOUT_S * 4):
+                raise CanopenError(0, "drives did not enable for homing: "
+                                   + ("; ".join(self.status().describe()) or "timeout"))
+            with self._lock:
+                for ax in self._axes:
+                    ax.homing_start = True
+                    self._send1(ax)
+            say(f"homing method {method} started on nodes {list(self.node_ids)}")
+            deadline = time.monotonic() + timeout_s
+            while True:
+                with self._lock:
+                    errors = [ax.node_id for ax in self._axes if ax.sw & SW_HOMING_ERROR]
+                    faults = [ax.node_id for ax in self._axes if ax.flags & int(STOPPING_FAULTS)]
+                    done = all(ax.sw & SW_HOMING_ATTAINED and ax.sw & SW_TARGET_REACHED
+                               and ax.seq1 >= ax.fresh_after for ax in self._axes)
+                if errors:
+                    raise CanopenError(errors[0], f"homing error (statusword bit 13) on nodes "
+                                       f"{errors}: check 0x6098 method {method} and the switches")
+                if faults:
+                    raise CanopenError(faults[0], "fault during homing: "
+                                       + "; ".join(self.status().describe()))
+                if done:
+                    break
+                if time.monotonic() > deadline:
+                    raise CanopenError(0, f"homing did not finish within {timeout_s:g} s "
+                                       "(reference.homing_timeout_s)")
+                time.sleep(0.01)
+            return self.positions_drive_units()
+        finally:
+            with self._lock:
+                for ax in self._axes:
+                    ax.homing_start = False
+            self.disable()
+            self._wait_disabled(CLOSE_DISABLE_TIMEOUT_S)
+            for i, ax in enumerate(self._axes):
+                try:
+                    self.set_op_mode_sdo(i, OpMode.PROFILE_POSITION)
+                except CanopenError as exc:
+                    log.warning("after homing: %s", exc)
+                with self._lock:
+                    ax.mode = int(OpMode.PROFILE_POSITION)
+                    ax.iface = DriveMode.OFF
 
     def _map_pdos(self, ax: _Axis) -> None:
         from canopen.sdo import SdoAbortedError, SdoCommunicationError
@@ -890,6 +1274,7 @@ class CanopenDrives:
                     flag = DriveFault.AMPLIFIER
                 self._latch(ax, flag, code or 0x1000, now, "drive in fault state")
             self._advance(ax, now)
+            self._refresh(ax, now)
 
     def _on_tpdo2(self, ax: _Axis, data: bytes) -> None:
         if len(data) < _TPDO2.size:
@@ -903,8 +1288,12 @@ class CanopenDrives:
     def _on_tpdo3(self, ax: _Axis, data: bytes) -> None:
         if len(data) < _TPDO3.size:
             return
+        ferr, din = _TPDO3.unpack_from(data)
         with self._lock:
-            ax.ferr = _TPDO3.unpack_from(data)[0]
+            ax.ferr = ferr
+            ax.din = din
+            if self._started:
+                self._check_inputs(ax, self._clock())
 
     def _on_heartbeat(self, ax: _Axis, state: int) -> None:
         with self._lock:
@@ -931,7 +1320,55 @@ class CanopenDrives:
     def _watch(self, period_s: float) -> None:
         while not self._stop.wait(period_s):
             with self._lock:
-                self._check_links(self._clock())
+                now = self._clock()
+                self._check_links(now)
+                self._send_master_heartbeat(now)
+            self._save_positions(now)
+
+    def _send_master_heartbeat(self, now: float) -> None:
+        """The controller's heartbeat (NMT operational), only while its cycle runs: a
+        stalled loop with enabled drives stops beating, and the drives stop themselves."""
+        cfg = self.config
+        if cfg.master_node_id is None or now - self._t_master_hb < cfg.master_heartbeat_s:
+            return
+        if any(ax.want for ax in self._axes) and now - self._t_cycle > cfg.master_timeout_s:
+            return
+        self._t_master_hb = now
+        self._send(0x700 + cfg.master_node_id, b"\x05")
+
+    def _save_positions(self, now: float, force: bool = False) -> None:
+        if self.on_positions is None or (not self._started and not force):
+            return
+        if not force and now - self._t_saved < POSITION_SAVE_PERIOD_S:
+            return
+        pos = self.positions_drive_units()
+        if pos == self._saved or not all(ax.got_tpdo1 for ax in self._axes):
+            return
+        self._t_saved = now
+        self._saved = pos
+        try:
+            self.on_positions(pos)
+        except Exception as exc:  # a full disk must not stop the drives
+            log.warning("saving the drive positions: %s", exc)
+
+    def _check_inputs(self, ax: _Axis, now: float) -> None:
+        """Limit switches (rising edge) and the e-stop input (level), from 0x60FD."""
+        cfg = self.config
+        din = ax.din
+        rising = din & ~ax.din_prev
+        ax.din_prev = din
+        if cfg.limit_switches and rising & (DIN_NEGATIVE_LIMIT | DIN_POSITIVE_LIMIT):
+            side = "negative" if rising & DIN_NEGATIVE_LIMIT else "positive"
+            self._latch(ax, DriveFault.LIMIT_SWITCH, FAULT_CODE_OF[DriveFault.LIMIT_SWITCH],
+                        now, f"{side} limit switch (0x60FD = 0x{din:08X})")
+        if self._estop_active(ax) and not ax.flags & DriveFault.ESTOP:
+            self._latch(ax, DriveFault.ESTOP, FAULT_CODE_OF[DriveFault.ESTOP], now,
+                        f"e-stop input (0x60FD bit {cfg.estop_bit}) active")
+
+    def _estop_active(self, ax: _Axis) -> bool:
+        bit = self.config.estop_bit
+        return (bit is not None and ax.index in self.config.estop_drives
+                and bool(ax.din >> bit & 1))
 
     def _check_links(self, now: float) -> None:
         cfg = self.config
@@ -949,6 +1386,12 @@ class CanopenDrives:
                 self._latch(ax, DriveFault.COMMUNICATION, ax.code or COMMUNICATION_CODE, now, why)
             elif ax.flags & int(STOPPING_FAULTS):
                 continue
+            elif ax.limits is not None and ax.want and ax.got_tpdo1 and (
+                    ax.pos <= ax.limits[0] + SOFT_LIMIT_WINDOW_COUNTS * ax.upc
+                    or ax.pos >= ax.limits[1] - SOFT_LIMIT_WINDOW_COUNTS * ax.upc):
+                self._latch(ax, DriveFault.POSITION_LIMIT, FAULT_CODE_OF[
+                    DriveFault.POSITION_LIMIT], now, f"software position limit reached at "
+                    f"{ax.pos} (limits {ax.limits[0]}..{ax.limits[1]} drive units)")
             elif (ax.want and ax.state != Cia402State.OPERATION_ENABLED
                   and now - ax.want_since > ENABLE_TIMEOUT_S):
                 ax.command = True
@@ -984,6 +1427,8 @@ class CanopenDrives:
         if state == Cia402State.QUICK_STOP_ACTIVE:
             return CW_DISABLE_VOLTAGE
         cw = CW_ENABLE_CMD
+        if ax.mode == OpMode.HOMING and ax.homing_start:
+            cw |= CW_NEW_SETPOINT  # homing operation start
         if ax.mode == OpMode.PROFILE_POSITION:
             cw |= CW_CHANGE_IMMEDIATELY
             if ax.bit4:
@@ -1014,12 +1459,21 @@ class CanopenDrives:
             ax.bit4 = ax.sp_pending = ax.halt = False
         self._send1(ax)
 
-    def _send1(self, ax: _Axis) -> None:
+    def _send1(self, ax: _Axis, force: bool = False) -> None:
         img = (self._cw(ax), ax.target, ax.mode)
         if img != ax.sent1:
             ax.sent1 = img
             ax.fresh_after = ax.seq1 + FRESH_TPDOS
-            self._send(0x200 + ax.node_id, _RPDO1.pack(*img))
+        elif not force:
+            return
+        ax.t_sent1 = self._clock()
+        self._send(0x200 + ax.node_id, _RPDO1.pack(*img))
+
+    def _refresh(self, ax: _Axis, now: float) -> None:
+        """RPDO1 once more when the drive's state does not follow it (a lost frame)."""
+        enabled = ax.state == Cia402State.OPERATION_ENABLED
+        if enabled != ax.want and now - ax.t_sent1 > RPDO_REFRESH_S and ax.sent1 is not None:
+            self._send1(ax, force=True)
 
     def _send2(self, ax: _Axis) -> None:
         img = (ax.tvel, ax.ttorque)
@@ -1070,6 +1524,13 @@ class CanopenDrives:
         """
         with self._lock:
             now = self._clock()
+            if self.config.require_reference and self.reference is None:
+                for ax in self._axes:
+                    if not ax.flags & DriveFault.NOT_REFERENCED:
+                        self._latch(ax, DriveFault.NOT_REFERENCED,
+                                    FAULT_CODE_OF[DriveFault.NOT_REFERENCED], now,
+                                    self.reference_problem)
+                return
             for ax in self._axes:
                 if ax.flags & int(STOPPING_FAULTS):
                     continue
@@ -1102,8 +1563,9 @@ class CanopenDrives:
         with self._lock:
             now = self._clock()
             for ax in self._axes:
-                ax.flags = 0
-                ax.code = 0
+                keep = int(DriveFault.ESTOP) if self._estop_active(ax) else 0
+                ax.flags = keep
+                ax.code = FAULT_CODE_OF[DriveFault.ESTOP] if keep else 0
                 ax.command = False
                 ax.command_code = 0
                 ax.emcy_code = 0
@@ -1151,7 +1613,7 @@ class CanopenDrives:
                 raw = int(tgt[i]) & self._mask
                 ax.last_counts += _wrapdiff(raw, ax.last_raw, self._bits)
                 ax.last_raw = raw
-                target = _i32(round(ax.last_counts * ax.upc))
+                target = _i32(ax.to_drive(ax.last_counts))
                 pvel, pacc = _u32(v * ax.upc), _u32(a * ax.upc)
                 if (pvel, pacc) != (ax.pvel, ax.pacc) or pacc != ax.pdec:
                     ax.pvel, ax.pacc, ax.pdec = pvel, pacc, pacc
@@ -1181,7 +1643,7 @@ class CanopenDrives:
                 raw = int(tgt[i]) & self._mask
                 ax.last_counts += _wrapdiff(raw, ax.last_raw, self._bits)
                 ax.last_raw = raw
-                ax.target = _i32(round(ax.last_counts * ax.upc))
+                ax.target = _i32(ax.to_drive(ax.last_counts))
                 self._advance(ax, now)
 
     def command_velocity(self, v_counts_s: FloatArray, a_max_counts_s2: FloatArray) -> None:
@@ -1227,7 +1689,7 @@ class CanopenDrives:
                 ax.vp_v = v if abs(v - v0) <= step else v0 + math.copysign(step, v - v0)
                 ax.vp_cmd = v
                 ax.vp_p += 0.5 * (v0 + ax.vp_v) * dt
-                ax.target = _i32(round(ax.vp_p * ax.upc))
+                ax.target = _i32(ax.to_drive(ax.vp_p))
                 self._advance(ax, now)
 
     def select_torque_path(self) -> None:
@@ -1305,6 +1767,7 @@ class CanopenDrives:
         st = DriveStatus() if out is None else out
         with self._lock:
             now = self._clock()
+            self._t_cycle = now
             if self._started:
                 self._check_links(now)
             st.t_s = now
