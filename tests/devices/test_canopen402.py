@@ -209,7 +209,7 @@ def test_op_mode_is_confirmed_by_rereading_0x6061(rig: Rig) -> None:
     d.set_op_mode_sdo(0, OpMode.PROFILE_POSITION)
     t0 = time.monotonic()
     with pytest.raises(CanopenError, match="0x6061 still shows 1"):
-        d.set_op_mode_sdo(0, 6, timeout_s=0.05)  # homing: the emulator does not switch
+        d.set_op_mode_sdo(0, 7, timeout_s=0.05)  # interpolated position: the emulator has none
     assert time.monotonic() - t0 < 1.0
 
 

@@ -49,11 +49,17 @@ from robocrane.devices.canopen402 import (
     CW_FAULT_RESET,
     CW_HALT,
     CW_NEW_SETPOINT,
+    DIN_NEGATIVE_LIMIT,
+    DIN_POSITIVE_LIMIT,
     ERROR_REGISTER_BITS,
+    HEARTBEAT_ERROR_CODE,
     SW_FOLLOWING_ERROR,
+    SW_HOMING_ATTAINED,
+    SW_HOMING_ERROR,
     SW_INTERNAL_LIMIT,
     SW_SETPOINT_ACK,
     SW_TARGET_REACHED,
+    SYNC_ERROR_CODE,
     Cia402State,
     OpMode,
     cia402_object_dictionary,
@@ -64,7 +70,8 @@ from robocrane.errors import RobocraneError
 log = logging.getLogger(__name__)
 
 __all__ = ["DEFAULT_STEP_S", "DriveEmulator", "EmulatedAnalogModule", "EmulatedDrive",
-           "MotorModel", "add_arguments", "main", "parse_nodes", "run"]
+           "MotorModel", "add_arguments", "auto_group", "main", "parse_nodes", "parse_volts",
+           "run"]
 
 DEFAULT_STEP_S: Final = 0.001
 """Physics and servo step of the emulated drives [s]."""
@@ -77,8 +84,17 @@ THREAD_JOIN_S: Final = 2.0
 COULOMB_SMOOTHING_RAD_S: Final = 0.05
 """Speed over which Coulomb friction rises to its full value (tanh) [rad/s]."""
 SUPPORTED_MODES: Final = frozenset({int(OpMode.PROFILE_POSITION), int(OpMode.PROFILE_VELOCITY),
-                                    int(OpMode.CYCLIC_SYNC_POSITION),
+                                    int(OpMode.HOMING), int(OpMode.CYCLIC_SYNC_POSITION),
                                     int(OpMode.CYCLIC_SYNC_TORQUE)})
+SYNC_WATCHDOG_FACTOR: Final = 1.5
+SYNC_WATCHDOG_MIN_S: Final = 0.25
+"""With 0x1006 set, SYNC is lost after max(1.5 × 0x1006, 0.25 s) without one: the
+emulator shares a loaded host with its master, so it allows for scheduling delays."""
+PROBE_S: Final = 0.15
+"""Start-up probe: how long to wait for another device answering one of our node ids."""
+HOMING_METHODS: Final = frozenset({17, 18, 35, 37})
+"""Homing methods the emulated drive implements (limit switch negative/positive,
+current position); others end in a homing error."""
 NMT_OPERATIONAL: Final = 5
 
 _STATUS_BITS: Final = {
@@ -234,8 +250,9 @@ class EmulatedDrive(_EmulatedNode):
     """
 
     def __init__(self, network: Any, node_id: int, motor: MotorModel, position: float,
-                 lock: threading.RLock) -> None:
-        super().__init__(network, node_id, cia402_object_dictionary(node_id), lock)
+                 lock: threading.RLock, od: Any = None) -> None:
+        super().__init__(network, node_id, od or cia402_object_dictionary(node_id), lock)
+        self.on_consumer: Any = None  # set by the emulator: subscribe a master heartbeat
         self.motor = motor
         self.node.add_write_callback(self._on_write)
         for m in self.node.rpdo.values():
@@ -279,6 +296,26 @@ class EmulatedDrive(_EmulatedNode):
         self.saturated = False
         self.ferr_since: float | None = None
         self.time_s = 0.0
+        # supervision of the master (0x1016, 0x1006, 0x6007)
+        self.consumer: tuple[int, float] | None = None  # (master node id, timeout s)
+        self.t_master: float | None = None  # last master heartbeat (None: not yet seen)
+        self.sync_period_s = 0.0
+        self.t_sync: float | None = None
+        self.abort_option = 1
+        self.comm_events: list[tuple[float, int]] = []
+        # limits, inputs, homing
+        self.limit_min = -0x80000000
+        self.limit_max = 0x7FFFFFFF
+        self.limit_negative: float | None = None  # limit-switch positions [counts]
+        self.limit_positive: float | None = None
+        self.inputs = 0  # externally set 0x60FD bits (e-stop, ...)
+        self.sto = False  # safe torque off: no torque, cannot enable
+        self._din_prev = 0
+        self.home_offset = 0
+        self.homing_method = 0
+        self.homing_speeds = [1000, 100]
+        self.homing_accel = 100000
+        self.homing_phase = ""  # "", "switch", "zero", "done", "error"
         wv = 2.0 * math.pi * motor.velocity_bandwidth_hz
         self._kp_v = motor.inertia_kg_m2 * wv
         self._ki_v = self._kp_v * wv / 5.0
@@ -286,9 +323,32 @@ class EmulatedDrive(_EmulatedNode):
 
     # ---------------------------------------------------------------- status
     @property
+    def limits_on(self) -> bool:
+        """0x607D is set (the full INTEGER32 range, the default, means no limits)."""
+        return (self.limit_min, self.limit_max) != (-0x80000000, 0x7FFFFFFF)
+
+    @property
+    def digital_inputs(self) -> int:
+        """0x60FD: limit switches (from the position) and the external inputs."""
+        din = self.inputs
+        if self.limit_negative is not None and self.position <= self.limit_negative:
+            din |= DIN_NEGATIVE_LIMIT
+        if self.limit_positive is not None and self.position >= self.limit_positive:
+            din |= DIN_POSITIVE_LIMIT
+        return din
+
+    @property
     def statusword(self) -> int:
         """The statusword from the state and the mode-specific bits."""
         sw = _STATUS_BITS[self.state] | 0x0200  # remote
+        if self.state == Cia402State.OPERATION_ENABLED and self.mode == OpMode.HOMING:
+            if self.homing_phase in ("done", "error", ""):
+                sw |= SW_TARGET_REACHED
+            if self.homing_phase == "done":
+                sw |= SW_HOMING_ATTAINED
+            if self.homing_phase == "error":
+                sw |= SW_HOMING_ERROR
+            return sw
         if self.state == Cia402State.OPERATION_ENABLED:
             if self._target_reached():
                 sw |= SW_TARGET_REACHED
@@ -339,12 +399,27 @@ class EmulatedDrive(_EmulatedNode):
                 return self.controlword
             if index == 0x6060:
                 return self.mode
+            if index == 0x60FD:
+                return self.digital_inputs
         return None
 
     def _on_write(self, index: int, subindex: int, od: Any, data: bytes) -> None:
+        value = od.decode_raw(data)
+        if index == 0x1016 and subindex == 1:
+            with self.lock:
+                nid, ms = (int(value) >> 16) & 0x7F, int(value) & 0xFFFF
+                self.consumer = (nid, ms / 1000.0) if nid and ms else None
+                self.t_master = None
+            if self.on_consumer is not None and self.consumer is not None:
+                self.on_consumer(self.consumer[0])
+            return
+        if index == 0x1006:
+            with self.lock:
+                self.sync_period_s = int(value) * 1e-6
+                self.t_sync = None
+            return
         if 0x1000 <= index < 0x2000:
             return  # communication objects: stored by the LocalNode (0x1017 by its NMT)
-        value = od.decode_raw(data)
         with self.lock:
             if index == 0x60C2:
                 if subindex == 1:
@@ -352,14 +427,14 @@ class EmulatedDrive(_EmulatedNode):
                 elif subindex == 2:
                     self.ip_index = int(value)
                 return
-            self._apply(index, int(value))
+            self._apply(index, int(value), subindex)
 
     @property
     def interpolation_period_s(self) -> float:
         """0x60C2: the period over which a CSP target is interpolated [s]."""
         return max(self.ip_value * 10.0 ** self.ip_index, 1e-4)
 
-    def _apply(self, index: int, value: int) -> None:
+    def _apply(self, index: int, value: int, subindex: int = 0) -> None:
         if index == 0x6040:
             self._controlword(value)
         elif index == 0x6060:
@@ -399,6 +474,21 @@ class EmulatedDrive(_EmulatedNode):
             self.max_torque_pm = value
         elif index == 0x6076:
             self.rated_torque_mnm = max(1, value)
+        elif index == 0x6007:
+            self.abort_option = value
+        elif index == 0x607D:
+            if subindex == 1:
+                self.limit_min = value
+            elif subindex == 2:
+                self.limit_max = value
+        elif index == 0x607C:
+            self.home_offset = value
+        elif index == 0x6098:
+            self.homing_method = value
+        elif index == 0x6099 and subindex in (1, 2):
+            self.homing_speeds[subindex - 1] = value
+        elif index == 0x609A:
+            self.homing_accel = value
 
     def _on_rpdo(self, pdo_map: Any) -> None:
         if self.silent or self.node.nmt._state != NMT_OPERATIONAL:
@@ -431,6 +521,8 @@ class EmulatedDrive(_EmulatedNode):
         enable = cw & 0x8F == 0x0F
         disable_voltage = cw & 0x82 == 0x00
         quick_stop = cw & 0x86 == 0x02
+        if self.sto and s != Cia402State.OPERATION_ENABLED:
+            return  # safe torque off: the power stage cannot be switched on
         if s == Cia402State.SWITCH_ON_DISABLED:
             if shutdown:
                 self.state = Cia402State.READY_TO_SWITCH_ON
@@ -481,20 +573,105 @@ class EmulatedDrive(_EmulatedNode):
         self.csp_ff = 0.0
         self.csp_t = -math.inf
         self.ferr_since = None
+        self.homing_phase = ""
         if mode == OpMode.PROFILE_POSITION and self.velocity != 0.0:
             self.v_ref = self.velocity  # decelerate from the current speed to a hold
 
     def _setpoint_bits(self, prev: int, cw: int) -> None:
+        if self.mode == OpMode.HOMING:
+            if cw & CW_NEW_SETPOINT and not prev & CW_NEW_SETPOINT:
+                self._start_homing()
+            return
         if self.mode != OpMode.PROFILE_POSITION:
             return
         if cw & CW_NEW_SETPOINT and not prev & CW_NEW_SETPOINT:
             target = float(self.position + _i32(self.target_position - _i32(self.position)))
+            if self.limits_on:
+                target = min(max(target, float(self.limit_min)), float(self.limit_max))
             if self.pp_done or cw & 0x20:  # idle, or change set immediately
                 self.pp_target = target
                 self.pp_done = False
             self.ack = True
         elif not cw & CW_NEW_SETPOINT:
             self.ack = False
+
+    # ---------------------------------------------------------------- homing
+    def _start_homing(self) -> None:
+        m = self.homing_method
+        if m not in HOMING_METHODS:
+            self.homing_phase = "error"
+        elif m in (35, 37):
+            self._homed()
+        else:
+            self.homing_phase = "switch"
+
+    def _homed(self) -> None:
+        """The reference mark: the position becomes the home offset (0x607C)."""
+        self.position = float(self.home_offset)
+        self.p_ref = self.position
+        self.v_ref = 0.0
+        self.pp_target = self.position
+        self.csp_target = self.position
+        self.csp_raw = _i32(self.position)
+        self.homing_phase = "done"
+
+    def _homing_velocity(self, dt: float) -> float:
+        """The speed command of homing on a limit switch (methods 17 and 18)."""
+        toward = -1.0 if self.homing_method == 17 else 1.0
+        switch = DIN_NEGATIVE_LIMIT if self.homing_method == 17 else DIN_POSITIVE_LIMIT
+        on = bool(self.digital_inputs & switch)
+        if self.homing_phase == "switch":
+            goal = toward * self.homing_speeds[0]
+            if on:
+                self.homing_phase = "zero"
+        elif self.homing_phase == "zero":
+            goal = -toward * self.homing_speeds[1]
+            if not on:  # the switch's edge: the reference mark
+                self._homed()
+                return 0.0
+        else:
+            goal = 0.0
+        self.v_ref = _toward(self.v_ref, goal, max(self.homing_accel, 1) * dt)
+        return self.v_ref
+
+    # ---------------------------------------------------------------- supervision
+    def supervise(self, now: float) -> None:
+        """The drive's own supervision of its master: consumer heartbeat (0x1016) and
+        SYNC (0x1006); on a loss it sends an EMCY and acts on 0x6007 (lock held)."""
+        if self.node.nmt._state not in (NMT_OPERATIONAL, 127):
+            return
+        if self.consumer is not None and self.t_master is not None and (
+                now - self.t_master > self.consumer[1]):
+            self.t_master = None  # (monitoring restarts with the next heartbeat)
+            self._lost_master(now, HEARTBEAT_ERROR_CODE)
+        if self.sync_period_s > 0 and self.t_sync is not None and (
+                now - self.t_sync > max(SYNC_WATCHDOG_FACTOR * self.sync_period_s,
+                                        SYNC_WATCHDOG_MIN_S)):
+            self.t_sync = None
+            self._lost_master(now, SYNC_ERROR_CODE)
+        din = self.digital_inputs
+        rising = din & ~self._din_prev
+        self._din_prev = din
+        if (rising & (DIN_NEGATIVE_LIMIT | DIN_POSITIVE_LIMIT) and self.mode != OpMode.HOMING
+                and self.state == Cia402State.OPERATION_ENABLED):
+            self.state = Cia402State.QUICK_STOP_ACTIVE  # a limit switch: quick stop
+
+    def _lost_master(self, now: float, code: int) -> None:
+        self.comm_events.append((now, code))
+        self.error_register |= 0x01 | 0x10
+        if not self.silent:
+            try:
+                self.node.emcy.send(code, self.error_register)
+            except Exception as exc:
+                log.warning("node %d: EMCY send failed: %s", self.node_id, exc)
+        action = self.abort_option
+        if action == 1:
+            self.fault(code)
+        elif self.state == Cia402State.OPERATION_ENABLED:
+            if action == 2:
+                self.state = Cia402State.SWITCH_ON_DISABLED  # power off, brake on
+            elif action == 3:
+                self.state = Cia402State.QUICK_STOP_ACTIVE
 
     # ---------------------------------------------------------------- faults
     def fault(self, code: int) -> None:
@@ -524,6 +701,9 @@ class EmulatedDrive(_EmulatedNode):
         self.time_s += dt
         m = self.motor
         cpr = m.counts_per_rad
+        if self.sto and self.state in (Cia402State.OPERATION_ENABLED,
+                                       Cia402State.QUICK_STOP_ACTIVE):
+            self.state = Cia402State.SWITCH_ON_DISABLED  # torque off at once, brake on
         s = self.state
         if s not in (Cia402State.OPERATION_ENABLED, Cia402State.QUICK_STOP_ACTIVE):
             # brake holds the drum, motor torque off
@@ -555,8 +735,14 @@ class EmulatedDrive(_EmulatedNode):
             v_cmd = self.v_ref
             position_loop = True
             feedforward = True
+        elif self.mode == OpMode.HOMING:
+            v_cmd = self._homing_velocity(dt)
+            self.p_ref = self.position
         elif self.mode == OpMode.PROFILE_VELOCITY:
             goal = 0.0 if halted else float(self.target_velocity)
+            if self.limits_on and ((goal > 0 and self.position >= self.limit_max) or (
+                    goal < 0 and self.position <= self.limit_min)):
+                goal = 0.0  # at a software position limit
             speeding_up = abs(goal) > abs(self.v_ref) and goal * self.v_ref >= 0.0
             rate = self.profile_acceleration if speeding_up else self.profile_deceleration
             self.v_ref = _toward(self.v_ref, goal, rate * dt)
@@ -570,6 +756,9 @@ class EmulatedDrive(_EmulatedNode):
             else:
                 self.p_ref = self.csp_from + (self.csp_target - self.csp_from) * max(frac, 0.0)
                 v_cmd = self.csp_ff
+            if self.limits_on and not self.limit_min <= self.p_ref <= self.limit_max:
+                self.p_ref = min(max(self.p_ref, float(self.limit_min)), float(self.limit_max))
+                v_cmd = 0.0
             position_loop = True
         elif self.mode == OpMode.CYCLIC_SYNC_TORQUE:
             torque_cmd = self.target_torque / 1000.0 * self.rated_torque_mnm / 1000.0
@@ -634,6 +823,11 @@ class DriveEmulator:
         step_s: physics step [s].
         analog_node: node id of an emulated CiA 401 analog input module on the
             same bus (:attr:`analog`), or None.
+        analog_volts: initial input voltages of that module, channel → V.
+        eds: an EDS/DCF file whose object dictionary the drives serve (None: the
+            built-in CiA 402 dictionary).
+        probe: before joining, ask the bus whether any of our node ids already
+            answers (a stale emulator on a shared group) and refuse if one does.
 
     Use as a context manager, or :meth:`start` / :meth:`stop`.
     """
@@ -642,7 +836,8 @@ class DriveEmulator:
                  channel: str = "robocrane-can", bitrate: int | None = None,
                  motor: MotorModel | Sequence[MotorModel] = MotorModel(),
                  positions: Sequence[float] | None = None, step_s: float = DEFAULT_STEP_S,
-                 analog_node: int | None = None) -> None:
+                 analog_node: int | None = None, analog_volts: dict[int, float] | None = None,
+                 eds: str | None = None, probe: bool = False) -> None:
         self.node_ids = tuple(int(i) for i in node_ids)
         if analog_node is not None and (analog_node in self.node_ids
                                         or not 1 <= int(analog_node) <= 127):
@@ -660,6 +855,13 @@ class DriveEmulator:
         if not (math.isfinite(step_s) and 0 < step_s <= 0.01):
             raise RobocraneError(f"step_s must be in (0, 0.01] s, got {step_s}")
         self.interface, self.channel, self.bitrate = interface, channel, bitrate
+        self.analog_volts = dict(analog_volts or {})
+        if not all(0 <= int(c) < 16 and math.isfinite(v) for c, v in self.analog_volts.items()):
+            raise RobocraneError(f"analog_volts: channels 0..15 and finite volts, got "
+                                 f"{self.analog_volts}")
+        self.eds = eds
+        self.probe = probe
+        self._masters: set[int] = set()
         self.step_s = float(step_s)
         self._motors, self._positions = motors, pos
         self.lock = threading.RLock()
@@ -678,10 +880,27 @@ class DriveEmulator:
         if self.network is not None:
             return self
         self.network = open_network(self.interface, self.channel, self.bitrate)
-        for nid, motor, pos in zip(self.node_ids, self._motors, self._positions, strict=True):
-            self.drives[nid] = EmulatedDrive(self.network, nid, motor, pos, self.lock)
+        try:
+            if self.probe:
+                self._probe()
+            for nid, motor, pos in zip(self.node_ids, self._motors, self._positions,
+                                       strict=True):
+                od = None
+                if self.eds is not None:
+                    from canopen.objectdictionary import import_od
+
+                    od = import_od(self.eds, nid)
+                d = EmulatedDrive(self.network, nid, motor, pos, self.lock, od)
+                d.on_consumer = self._consume
+                self.drives[nid] = d
+        except BaseException:
+            self.network.disconnect()
+            self.network = None
+            raise
         if self.analog_node is not None:
             self.analog = EmulatedAnalogModule(self.network, self.analog_node, self.lock)
+            for ch, v in self.analog_volts.items():
+                self.analog.set_volts(int(ch), float(v))
             self.analog.node.nmt.send_command(0x80)  # boot to pre-operational
         self.network.subscribe(0x80, self._on_sync)
         self.network.subscribe(0, self._on_nmt)
@@ -706,6 +925,44 @@ class DriveEmulator:
             except Exception as exc:
                 log.warning("drive emulator disconnect: %s", exc)
             self.network = None
+
+    def _probe(self) -> None:
+        """Refuse to join a bus where one of our node ids already answers an SDO request."""
+        ids = [*self.node_ids, *(() if self.analog_node is None else (self.analog_node,))]
+        heard: set[int] = set()
+
+        def answer(can_id: int, data: bytearray, timestamp: float) -> None:
+            heard.add(can_id - 0x580)
+
+        for nid in ids:
+            self.network.subscribe(0x580 + nid, answer)
+        try:
+            for nid in ids:  # SDO upload request of 0x1000:00
+                self.network.send_message(0x600 + nid, b"\x40\x00\x10\x00\x00\x00\x00\x00")
+            time.sleep(PROBE_S)
+        finally:
+            for nid in ids:
+                self.network.unsubscribe(0x580 + nid, answer)
+        if heard:
+            raise RobocraneError(
+                f"node ids {sorted(heard)} already answer on {self.interface}:{self.channel} "
+                "(a stale drive emulator?): stop it, or use another channel (with "
+                "udp_multicast, a group of your own: --channel auto)")
+
+    def _consume(self, master_id: int) -> None:
+        """Listen to master ``master_id``'s heartbeat (a drive's 0x1016 names it)."""
+        if master_id in self._masters or self.network is None:
+            return
+        self._masters.add(master_id)
+        self.network.subscribe(0x700 + master_id, self._on_master_heartbeat)
+
+    def _on_master_heartbeat(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        master = can_id - 0x700
+        now = time.monotonic()
+        with self.lock:
+            for d in self.drives.values():
+                if d.consumer is not None and d.consumer[0] == master and not d.silent:
+                    d.t_master = now
 
     def __enter__(self) -> DriveEmulator:
         return self.start()
@@ -740,8 +997,11 @@ class DriveEmulator:
 
     def _on_sync(self, can_id: int, data: bytes, timestamp: float) -> None:
         frames: list[tuple[int, bytes]] = []
+        now = time.monotonic()
         with self.lock:
             for d in self.drives.values():
+                if not d.silent:
+                    d.t_sync = now
                 d.tpdo_frames(frames)
             if self.analog is not None:
                 self.analog.tpdo_frames(frames)
@@ -761,6 +1021,8 @@ class DriveEmulator:
                     for _ in range(n_run):
                         for d in self.drives.values():
                             d.step(step)
+                    for d in self.drives.values():
+                        d.supervise(now)
                 last = now if n > n_run else last + n * step
             time.sleep(max(0.0, last + step - time.monotonic()))
 
@@ -787,6 +1049,39 @@ class DriveEmulator:
             d.node.nmt.stop_heartbeat()
         else:
             self.restore_heartbeat(node_id)
+
+    def set_input(self, node_id: int, bit: int, active: bool = True) -> None:
+        """Set (or clear) digital input ``bit`` of 0x60FD on ``node_id`` (an e-stop wired
+        to the drive, a home switch, ...)."""
+        with self.lock:
+            d = self.drives[node_id]
+            d.inputs = d.inputs | (1 << bit) if active else d.inputs & ~(1 << bit)
+
+    def estop(self, active: bool = True, *, bit: int = 3, sto: bool = True,
+              nodes: Iterable[int] | None = None) -> None:
+        """Press (or release) an emergency stop wired to the drives' input ``bit``
+        (default 3, CiA 402's interlock); with ``sto`` the drives also lose torque at
+        once (safe torque off: brake on, cannot enable while pressed)."""
+        with self.lock:
+            for nid in self.node_ids if nodes is None else nodes:
+                d = self.drives[nid]
+                d.inputs = d.inputs | (1 << bit) if active else d.inputs & ~(1 << bit)
+                d.sto = bool(active and sto)
+
+    def set_limit_switches(self, node_id: int, negative: float | None = None,
+                           positive: float | None = None) -> None:
+        """Place the limit switches of ``node_id`` at these positions [drive counts]: the
+        negative switch is active at or below ``negative``, the positive at or above."""
+        with self.lock:
+            d = self.drives[node_id]
+            d.limit_negative = None if negative is None else float(negative)
+            d.limit_positive = None if positive is None else float(positive)
+
+    def set_analog_volts(self, channel: int, volts: float) -> None:
+        """Input ``channel`` (0..15) of the CiA 401 module reads ``volts`` [V]."""
+        if self.analog is None:
+            raise RobocraneError("this emulator has no analog module (analog_node)")
+        self.analog.set_volts(int(channel), float(volts))
 
     def set_load_torque(self, node_id: int, torque_nm: float) -> None:
         """External load torque on the shaft of ``node_id`` [N·m] (opposes positive motion)."""
@@ -819,15 +1114,67 @@ def parse_nodes(text: str) -> tuple[int, ...]:
     return tuple(out)
 
 
+def parse_volts(text: str) -> dict[int, float]:
+    """Analog inputs from ``"1..6=1.2,0=0.05"`` (channels or ranges = volts).
+
+    Raises:
+        RobocraneError: not a list of ``CHANNELS=VOLTS`` with channels 0..15.
+    """
+    out: dict[int, float] = {}
+    try:
+        for part in filter(None, (p.strip() for p in text.split(","))):
+            chans, volts = part.split("=", 1)
+            v = float(volts)
+            lo, _, hi = chans.strip().replace("-", "..").partition("..")
+            for ch in range(int(lo), int(hi or lo) + 1):
+                out[ch] = v
+    except ValueError:
+        raise RobocraneError(f"--analog: expected CHANNELS=VOLTS items like 1..6=1.2,0=0, got "
+                             f"{text!r}") from None
+    if not all(0 <= c <= 15 and math.isfinite(v) for c, v in out.items()):
+        raise RobocraneError(f"--analog: channels are 0..15 and volts finite, got {text!r}")
+    return out
+
+
+def auto_group() -> str:
+    """A random IPv4 multicast group for a run of its own (``--channel auto``)."""
+    import secrets
+
+    return f"239.{secrets.randbelow(256)}.{secrets.randbelow(256)}.{1 + secrets.randbelow(254)}"
+
+
 def run(node_ids: Sequence[int], interface: str, channel: str, bitrate: int | None = None,
         duration_s: float | None = None, out: Any = None,
-        analog_node: int | None = None) -> int:
-    """Run an emulator until Ctrl-C (or ``duration_s``); prints where it is first."""
+        analog_node: int | None = None, analog_volts: dict[int, float] | None = None,
+        eds: str | None = None, probe: bool = True) -> int:
+    """Run an emulator until Ctrl-C, SIGTERM (or ``duration_s``); prints where it is first."""
+    import signal
     import sys
 
     stream = sys.stdout if out is None else out
+    if channel == "auto":
+        if interface != "udp_multicast":
+            raise RobocraneError("--channel auto picks a udp_multicast group: use it with "
+                                 "--interface udp_multicast")
+        channel = auto_group()
+
+    def terminate(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, terminate)
+    try:
+        return _run(node_ids, interface, channel, bitrate, duration_s, stream, analog_node,
+                    analog_volts, eds, probe)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _run(node_ids: Sequence[int], interface: str, channel: str, bitrate: int | None,
+         duration_s: float | None, stream: Any, analog_node: int | None,
+         analog_volts: dict[int, float] | None, eds: str | None, probe: bool) -> int:
     with DriveEmulator(node_ids, interface=interface, channel=channel, bitrate=bitrate,
-                       analog_node=analog_node) as emu:
+                       analog_node=analog_node, analog_volts=analog_volts, eds=eds,
+                       probe=probe) as emu:
         extra = "" if analog_node is None else f", CiA 401 analog inputs on node {analog_node}"
         print(f"CiA 402 drive emulator: nodes {','.join(map(str, emu.node_ids))} on "
               f"{interface}:{channel}{extra}", file=stream, flush=True)
@@ -842,13 +1189,20 @@ def run(node_ids: Sequence[int], interface: str, channel: str, bitrate: int | No
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:
     """The emulator's command-line options (shared by ``main`` and ``robocrane devices``)."""
-    ap.add_argument("--interface", default="socketcan", help="python-can interface")
-    ap.add_argument("--channel", required=True, help="bus channel, e.g. vcan0")
+    ap.add_argument("--interface", default="socketcan",
+                    help="python-can interface: socketcan (vcan0, can0) or udp_multicast")
+    ap.add_argument("--channel", required=True,
+                    help="bus channel: vcan0, or a multicast group (auto: a random one)")
     ap.add_argument("--nodes", default="1..6", help="node ids: 1..6 or 11,12,13")
     ap.add_argument("--bitrate", type=int, default=None)
     ap.add_argument("--duration", type=float, default=None, help="seconds to run (default: ever)")
     ap.add_argument("--analog-node", type=int, default=None,
                     help="also emulate a CiA 401 analog input module at this node id")
+    ap.add_argument("--analog", default="", metavar="CH=V,...",
+                    help="its input voltages, e.g. 1..6=0.9,0=0 (default all 0 V)")
+    ap.add_argument("--eds", default=None, help="serve the object dictionary of this EDS")
+    ap.add_argument("--no-probe", action="store_true",
+                    help="join even if the node ids already answer on the bus")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -858,7 +1212,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     add_arguments(ap)
     args = ap.parse_args(argv)
     return run(parse_nodes(args.nodes), args.interface, args.channel, args.bitrate, args.duration,
-               analog_node=args.analog_node)
+               analog_node=args.analog_node, analog_volts=parse_volts(args.analog),
+               eds=args.eds, probe=not args.no_probe)
 
 
 if __name__ == "__main__":

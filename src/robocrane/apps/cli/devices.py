@@ -66,10 +66,11 @@ def _cmd_spaceball_emulator(args: argparse.Namespace) -> int:
 
 
 def _cmd_drive_emulator(args: argparse.Namespace) -> int:
-    from robocrane.devices.drive_emulator import parse_nodes, run
+    from robocrane.devices.drive_emulator import parse_nodes, parse_volts, run
 
     return run(parse_nodes(args.nodes), args.interface, args.channel, args.bitrate,
-               args.duration, analog_node=args.analog_node)
+               args.duration, analog_node=args.analog_node,
+               analog_volts=parse_volts(args.analog), eds=args.eds, probe=not args.no_probe)
 
 
 def _cmd_spaceball_monitor(args: argparse.Namespace) -> int:
