@@ -840,7 +840,8 @@ class CanopenDrives:
         self._saved: list[int] | None = None
 
     def set_reference(self, reference: DriveReference | None, problem: str = "") -> None:
-        """Use ``reference`` (call before :meth:`start`; None: none, ``problem`` says why)."""
+        """Use ``reference`` (None: none, ``problem`` says why); before the loop: after
+        :meth:`start` it writes the software limits by SDO."""
         if reference is not None and len(reference.offset_counts) != N_DRIVES:
             raise RobocraneError("a DriveReference needs one offset per drive")
         with self._lock:
@@ -853,6 +854,14 @@ class CanopenDrives:
                     reference.limits_counts[i])
                 ax.limits = None if lim is None else tuple(  # type: ignore[assignment]
                     sorted((ax.to_drive(lim[0]), ax.to_drive(lim[1]))))
+                ax.last_counts = ax.counts()
+                ax.last_raw = ax.last_counts & self._mask
+                ax.vp_p = float(ax.last_counts)
+        if self._started:  # start-up, before the loop: the limits by SDO
+            for ax in self._axes:
+                lo, hi = ax.limits if ax.limits is not None else (-0x80000000, 0x7FFFFFFF)
+                self._sdo_write(ax, 0x607D, max(-0x80000000, lo), 1)
+                self._sdo_write(ax, 0x607D, min(0x7FFFFFFF, hi), 2)
 
     def positions_drive_units(self) -> list[int]:
         """The drives' continuous positions [drive units] (from TPDO1)."""
