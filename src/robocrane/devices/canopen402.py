@@ -949,7 +949,7 @@ class CanopenDrives:
         if self._started:
             try:
                 self.disable()
-                self._wait_disabled(CLOSE_DISABLE_TIMEOUT_S)
+                self.wait_disabled(CLOSE_DISABLE_TIMEOUT_S)
             except Exception as exc:  # the bus may already be gone
                 log.warning("closing CANopen drives: %s", exc)
         self._stop.set()
@@ -971,7 +971,7 @@ class CanopenDrives:
             except Exception as exc:
                 log.warning("disconnecting the CAN network: %s", exc)
 
-    def _wait_disabled(self, timeout_s: float) -> bool:
+    def wait_disabled(self, timeout_s: float) -> bool:
         """Until no drive is operation-enabled (RPDO1 re-sent meanwhile); False on timeout."""
         deadline = time.monotonic() + timeout_s
         while True:
@@ -1142,10 +1142,12 @@ class CanopenDrives:
                                    f"0x{device_type:08X} but its EDS {cfg.eds[ax.index]} says "
                                    f"0x{want:08X}: wrong EDS or wrong node id")
 
-    def home(self, method: int, speeds_units_s: tuple[float, float], accel_units_s2: float,
-             offset_units: int = 0, timeout_s: float = 120.0,
+    def home(self, method: int, speeds_units_s: Sequence[tuple[float, float]],
+             accel_units_s2: Sequence[float], offset_units: int = 0, timeout_s: float = 120.0,
              progress: Callable[[str], None] | None = None) -> list[int]:
         """CiA 402 homing (mode 6) of all six drives at once; returns their positions after.
+
+        ``speeds_units_s`` (switch, zero) and ``accel_units_s2`` are per drive.
 
         Writes 0x6098 (method), 0x6099 (speeds), 0x609A (acceleration) and 0x607C
         (home offset) [drive units], enables the drives in homing mode, starts homing
@@ -1162,9 +1164,9 @@ class CanopenDrives:
         say = progress or (lambda text: None)
         for ax in self._axes:
             self._sdo_write(ax, 0x6098, int(method))
-            self._sdo_write(ax, 0x6099, _u32(speeds_units_s[0]), 1)
-            self._sdo_write(ax, 0x6099, _u32(speeds_units_s[1]), 2)
-            self._sdo_write(ax, 0x609A, _u32(accel_units_s2))
+            self._sdo_write(ax, 0x6099, _u32(speeds_units_s[ax.index][0]), 1)
+            self._sdo_write(ax, 0x6099, _u32(speeds_units_s[ax.index][1]), 2)
+            self._sdo_write(ax, 0x609A, _u32(accel_units_s2[ax.index]))
             self._sdo_write(ax, 0x607C, _i32(offset_units))
         with self._lock:
             now = self._clock()
@@ -1209,7 +1211,7 @@ class CanopenDrives:
                 for ax in self._axes:
                     ax.homing_start = False
             self.disable()
-            self._wait_disabled(CLOSE_DISABLE_TIMEOUT_S)
+            self.wait_disabled(CLOSE_DISABLE_TIMEOUT_S)
             for i, ax in enumerate(self._axes):
                 try:
                     self.set_op_mode_sdo(i, OpMode.PROFILE_POSITION)

@@ -9,14 +9,21 @@ from the profile's backends:
   A/D and clock from the plant; with ``clock = "monotonic"`` the plant is
   paced in real time (:class:`~robocrane.devices.clock.PacedClock`);
 * ``drives = "canopen"``: CiA 402 drives
-  (:class:`~robocrane.devices.canopen402.CanopenDrives`), started here;
-  ``torque = "canopen"`` is the same object (cyclic synchronous torque); the
-  clock is ``time.monotonic``;
+  (:class:`~robocrane.devices.canopen402.CanopenDrives`), started here, with
+  their position reference from the profile's reference file checked
+  (:mod:`robocrane.devices.reference`; without a valid one servo-on is
+  refused) and the software limits, limit switches, e-stop input and the
+  drives' supervision of the controller configured; ``torque = "canopen"`` is
+  the same object (cyclic synchronous torque); the clock is ``time.monotonic``;
 * ``analog = "canopen"``: a CiA 401 analog input module on the drives' bus
-  (:class:`~robocrane.devices.canopen402.CanopenAnalogInputs`);
+  (:class:`~robocrane.devices.canopen402.CanopenAnalogInputs`); load cells that
+  all read 0 V are a start-up error (the controller would take every cable as
+  slack and never move);
 * ``operator``: ``scripted`` (a timeline on the controller's clock),
   ``spaceball`` (:class:`~robocrane.devices.spaceball.SpaceballDriver` on
-  ``operator.port``, stamped on the controller's clock), ``stewart-joystick``
+  ``operator.port``, stamped on the controller's clock), ``spacenavd``
+  (:class:`~robocrane.devices.spacenav.SpacenavDriver` on ``operator.socket``),
+  ``stewart-joystick``
   (:class:`~robocrane.devices.stewart.StewartJoystickInput` on the A/D's
   ``joystick_channels``), ``none`` (always stale).
 
@@ -28,6 +35,7 @@ use it as a context manager.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -50,11 +58,18 @@ from robocrane.errors import RobocraneError
 from robocrane.hwprofile import HardwareProfile, HardwareProfileError
 
 if TYPE_CHECKING:
-    from robocrane.devices.canopen402 import Cia402Config
+    from robocrane.devices.canopen402 import Cia402Config, DriveReference
+    from robocrane.devices.reference import ReferenceRecord
     from robocrane.devices.spaceball import DriverTimings, SpaceballConfig
     from robocrane.devices.stewart import LegCalibration, StewartInputConfig
 
-__all__ = ["HardwareDevices", "NoOperator", "cia402_config", "open_devices"]
+__all__ = ["LOAD_CELL_ZERO_V", "HardwareDevices", "NoOperator", "cia402_config",
+           "open_devices", "reference_for"]
+
+LOAD_CELL_ZERO_V = 0.005
+"""Load cells all within this of 0 V at start-up are not connected (or not powered) [V]."""
+LOAD_CELL_SETTLE_S = 0.2
+"""How long the start-up check averages the load cells [s]."""
 
 
 class NoOperator:
@@ -81,6 +96,9 @@ class HardwareDevices(Devices):
     profile: HardwareProfile | None = None
     plant: Any = None
     closers: list[Callable[[], None]] = field(default_factory=list)
+    reference_problem: str = ""
+    """Why the drives have no valid position reference ("" when they have one, or
+    need none): servo-on is refused until ``robocrane home`` makes one."""
 
     def close(self) -> None:
         """Release every port and bus opened for these devices (idempotent)."""
@@ -112,7 +130,7 @@ def cia402_config(profile: HardwareProfile, crane: Crane) -> Cia402Config:
         HardwareProfileError: the profile's drives are not ``canopen``.
         RobocraneError: the model lacks encoders or limits.
     """
-    from robocrane.devices.canopen402 import Cia402Config
+    from robocrane.devices.canopen402 import ABORT_CONNECTION_CODES, Cia402Config
 
     co = profile.drives.canopen
     if co is None:
@@ -124,6 +142,7 @@ def cia402_config(profile: HardwareProfile, crane: Crane) -> Cia402Config:
     cpm = np.abs(np.asarray(crane.encoders.counts_per_m, dtype=np.float64))
     sign = -np.sign(np.asarray(crane.encoders.counts_per_m, dtype=np.float64))
     lim = crane.limits
+    estop = profile.estop
     return Cia402Config(
         counter_bits=crane.encoders.counter_bits,
         units_per_count=np.array(co.units_per_count),
@@ -134,7 +153,67 @@ def cia402_config(profile: HardwareProfile, crane: Crane) -> Cia402Config:
         heartbeat_timeout_s=profile.timeouts.heartbeat_s,
         default_speed_counts_s=lim.cable_speed_m_s * cpm,
         default_accel_counts_s2=lim.cable_accel_m_s2 * cpm,
+        master_node_id=co.master_node_id,
+        master_heartbeat_s=co.master_heartbeat_s,
+        master_timeout_s=co.master_timeout_s,
+        abort_connection=ABORT_CONNECTION_CODES[co.abort_connection],
+        sync_watchdog=co.sync_watchdog,
+        limit_switches=co.limit_switches,
+        estop_bit=estop.input_bit if estop.source == "drive-input" else None,
+        estop_drives=estop.drives,
+        eds=co.eds,
+        require_reference=True,
     )
+
+
+def reference_for(profile: HardwareProfile, crane: Crane, drives: Any
+                  ) -> tuple[DriveReference | None, str, ReferenceRecord | None]:
+    """The drives' reference from the profile's reference file, checked against where the
+    (started) drives are: ``(reference, "", record)``, or ``(None, problem, None)``."""
+    from robocrane.devices.reference import (
+        ReferenceError,
+        check_reference,
+        default_length_range,
+        drive_reference,
+        home_command,
+        load_reference,
+    )
+
+    ref = profile.reference
+    co = profile.drives.canopen
+    if ref is None or co is None:
+        return None, "the profile has no [reference]", None
+    try:
+        record = load_reference(ref.file)
+    except ReferenceError as exc:
+        return None, f"{exc}: make one with `{home_command(profile)}`", None
+    problem = check_reference(record, profile, crane, drives.positions_drive_units(), ref.file)
+    if problem:
+        return None, problem, None
+    limits = co.software_limits_m or default_length_range(crane)
+    return drive_reference(record, crane, limits), "", record
+
+
+def _check_load_cells(profile: HardwareProfile, analog: AnalogInputs, node_id: int) -> None:
+    """All load cells at 0 V: not wired or not powered, so stop with a message."""
+    chans = profile.analog.load_cell_channels
+    if not chans:
+        return
+    buf = np.zeros(analog.n_channels)
+    samples = []
+    deadline = time.monotonic() + LOAD_CELL_SETTLE_S
+    while time.monotonic() < deadline:
+        analog.read(buf)
+        samples.append(buf[list(chans)].copy())
+        time.sleep(0.01)
+    v = np.nanmean(np.array(samples), axis=0) if samples else np.full(len(chans), np.nan)
+    if np.all(np.abs(np.nan_to_num(v, nan=0.0)) < LOAD_CELL_ZERO_V):
+        from robocrane.devices.canopen402 import CanopenError
+
+        raise CanopenError(node_id, f"every load cell (analog.load_cell_channels "
+                           f"{list(chans)}) reads 0 V: the controller would take every cable "
+                           "as slack and never move. Check the load cells' wiring and supply, "
+                           f"and analog.node_id / load_cell_channels in {profile.source}")
 
 
 def open_devices(
@@ -213,6 +292,10 @@ def _open(profile: HardwareProfile, crane: Crane, closers: list[Callable[[], Non
         can_drives = CanopenDrives(network, co.node_ids, cia402_config(profile, crane))
         closers.append(can_drives.close)
         can_drives.start()
+        reference, reference_problem, record = reference_for(profile, crane, can_drives)
+        can_drives.set_reference(reference, reference_problem)
+        if record is not None and profile.reference is not None:
+            can_drives.on_positions = _position_saver(profile.reference.file, record)
         drives = can_drives
         if profile.torque.backend == "canopen":
             torque = can_drives
@@ -226,6 +309,7 @@ def _open(profile: HardwareProfile, crane: Crane, closers: list[Callable[[], Non
                                          timeout_s=profile.timeouts.heartbeat_s)
             closers.append(module.close)
             module.start()
+            _check_load_cells(profile, module, node_id)
             analog = module
         if profile.operator.backend == "scripted":
             from robocrane.devices.scripted import ScriptedOperatorInput
@@ -235,12 +319,21 @@ def _open(profile: HardwareProfile, crane: Crane, closers: list[Callable[[], Non
     op = profile.operator
     if op.backend == "spaceball":
         from robocrane.devices.spaceball import SpaceballConfig, SpaceballDriver
+        from robocrane.devices.spacenav import apply_mapping
 
-        cfg = spaceball_config or SpaceballConfig(timeout_s=profile.timeouts.operator_timeout_s)
+        cfg = spaceball_config or apply_mapping(
+            SpaceballConfig(timeout_s=profile.timeouts.operator_timeout_s), op.mapping)
         ball = SpaceballDriver(op.port, cfg, timings=spaceball_timings, clock=clock.now,
                                baudrate=op.baudrate)
         closers.append(ball.close)
         operator = ball
+    elif op.backend == "spacenavd":
+        from robocrane.devices.spacenav import SpacenavDriver, spacenav_config
+
+        mouse = SpacenavDriver(op.socket, spacenav_config(
+            op.mapping, profile.timeouts.operator_timeout_s), clock=clock.now)
+        closers.append(mouse.close)
+        operator = mouse
     elif op.backend == "stewart-joystick":
         from robocrane.devices.stewart import StewartJoystickInput
         from robocrane.model import load_joystick
@@ -250,7 +343,9 @@ def _open(profile: HardwareProfile, crane: Crane, closers: list[Callable[[], Non
                                        "the Stewart joystick needs an A/D (sim or canopen)")
         operator = StewartJoystickInput(load_joystick(op.joystick_model), analog,
                                         profile.analog.joystick_channels,
-                                        calibration=stewart_calibration, config=stewart_config,
+                                        calibration=stewart_calibration or (
+                                            _stewart_calibration(profile)),
+                                        config=stewart_config or _stewart_config(profile),
                                         clock=clock.now)
     if operator is None:
         operator = NoOperator(clock)
@@ -261,7 +356,41 @@ def _open(profile: HardwareProfile, crane: Crane, closers: list[Callable[[], Non
         load_cell_channels=tuple(a.load_cell_channels) if analog is not None else (),
         load_cell_scale_v_per_n=a.load_cell_scale_v_per_n,
         load_cell_offset_v=a.load_cell_offset_v,
-        profile=profile, plant=plant, closers=closers)
+        profile=profile, plant=plant, closers=closers,
+        reference_problem=getattr(drives, "reference_problem", ""))
+
+
+def _position_saver(path: str, record: ReferenceRecord) -> Callable[[list[int]], None]:
+    """Keeps the reference file's last known positions up to date (monitor thread)."""
+    from robocrane.devices.reference import save_reference, with_positions
+
+    def save(positions: list[int]) -> None:
+        save_reference(path, with_positions(record, positions))
+
+    return save
+
+
+def _stewart_calibration(profile: HardwareProfile) -> LegCalibration | None:
+    from robocrane.devices.stewart import load_leg_calibration
+
+    path = profile.operator.calibration
+    return load_leg_calibration(path) if path else None
+
+
+def _stewart_config(profile: HardwareProfile) -> StewartInputConfig | None:
+    from robocrane.devices.stewart import StewartInputConfig
+
+    m = profile.operator.mapping
+    if m is None:
+        return None
+    changes: dict[str, Any] = {}
+    if m.dead_zone is not None:
+        changes["dead_zone"] = m.dead_zone
+    if m.permutation is not None:
+        changes["permutation"] = m.permutation
+    if m.signs is not None:
+        changes["signs"] = m.signs
+    return StewartInputConfig(**changes)
 
 
 class _NoDrives:

@@ -73,7 +73,7 @@ MAX_LENGTH_FACTOR: Final = 1.5
 """Default longest cable: this times the longest cable at the home pose."""
 
 
-class ReferenceError(RobocraneError):  # noqa: A001 - the domain's word
+class ReferenceError(RobocraneError):
     """A reference file is missing, unreadable or does not fit the profile."""
 
 
@@ -202,7 +202,7 @@ def make_reference(profile: HardwareProfile, crane: Crane, positions_units: Sequ
     if homed:
         if ref.homing_lengths_m is None:
             raise ReferenceError(f"{profile.source}: reference.homing_lengths_m: missing")
-        units = (0,) * 6
+        units: tuple[int, ...] = (0,) * 6
         lengths = tuple(float(x) for x in ref.homing_lengths_m)
     else:
         units = pos

@@ -55,7 +55,12 @@ from dataclasses import dataclass, replace
 from typing import Final
 
 from robocrane.devices.interfaces import OperatorInput
-from robocrane.devices.spaceball_input import ZERO_AXES, RateThrottle, SpaceballConfig, SpaceballMapper
+from robocrane.devices.spaceball_input import (
+    ZERO_AXES,
+    RateThrottle,
+    SpaceballConfig,
+    SpaceballMapper,
+)
 
 __all__ = [
     "DEFAULT_MAPPING",
@@ -63,11 +68,11 @@ __all__ = [
     "PACKET",
     "REQ_CHANGE_PROTO",
     "REQ_TAG",
-    "SpacenavDriver",
-    "SpacenavNotice",
     "UEV_MOTION",
     "UEV_PRESS",
     "UEV_RELEASE",
+    "SpacenavDriver",
+    "SpacenavNotice",
     "change_proto_request",
 ]
 

@@ -49,13 +49,19 @@ from robocrane.errors import ConfigError, RobocraneError
 from robocrane.poses import log_so3
 
 __all__ = [
+    "CALIBRATION_FORMAT",
     "MIN_CALIBRATION_TRAVEL_M",
     "LegCalibration",
     "StewartInputConfig",
     "StewartJoystickInput",
     "calibrate",
     "calibrate_neutral_and_displacement",
+    "load_leg_calibration",
+    "save_leg_calibration",
 ]
+
+CALIBRATION_FORMAT: Final = "robocrane-stewart-calibration/1"
+"""The ``format`` field of a Stewart joystick calibration file."""
 
 N_LEGS: Final = 6
 MIN_CALIBRATION_TRAVEL_M: Final = 0.002
@@ -404,3 +410,45 @@ class StewartJoystickInput:
         self.rejected += 1
         t = self._t_good if math.isfinite(self._t_good) else float(self._clock())
         return OperatorInput(t, np.zeros(N_AXES), frozenset(), True)
+
+
+def save_leg_calibration(path: str, cal: LegCalibration, note: str = "") -> None:
+    """Write ``cal`` to ``path`` (JSON, atomically: temp file + rename); the file the
+    profile's ``[operator] calibration`` names."""
+    import json
+    import time
+
+    from robocrane.devices.reference import write_atomic
+
+    data = {"format": CALIBRATION_FORMAT, "offset_v": [float(x) for x in cal.offset_v],
+            "volts_per_m": [float(x) for x in cal.volts_per_m], "leg_min_m": cal.leg_min_m,
+            "made_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "note": note}
+    write_atomic(path, json.dumps(data, indent=1) + "\n")
+
+
+def load_leg_calibration(path: str) -> LegCalibration:
+    """Read a calibration written by :func:`save_leg_calibration`.
+
+    Raises:
+        ConfigError: missing, not JSON, another format or a bad field (names file and field).
+    """
+    import json
+    from pathlib import Path
+
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(path, "", "no such calibration file (make one with `robocrane "
+                          "devices calibrate-stewart`)") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ConfigError(path, "", f"not a readable calibration file ({exc})") from None
+    if not isinstance(data, dict) or data.get("format") != CALIBRATION_FORMAT:
+        raise ConfigError(path, "format", f"expected {CALIBRATION_FORMAT!r}")
+    try:
+        return LegCalibration(np.asarray(data.get("offset_v"), dtype=np.float64),
+                              np.asarray(data.get("volts_per_m"), dtype=np.float64),
+                              float(data["leg_min_m"]))
+    except ConfigError as exc:
+        raise ConfigError(path, exc.field, exc.problem) from None
+    except (TypeError, ValueError, KeyError) as exc:
+        raise ConfigError(path, "offset_v", f"need 6 numbers ({exc})") from None

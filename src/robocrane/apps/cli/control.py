@@ -40,11 +40,40 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 def _cmd_servo(args: argparse.Namespace) -> int:
     """Drop-in servo mode: the controller runs on whatever devices the profile names."""
-    from robocrane.apps.servo import open_controller, run_servo
+    from robocrane.apps.servo import RealtimeOptions, open_controller, run_servo
 
-    _crane, profile, ctl = open_controller(args.model, args.hw, args.payload, args.solver)
-    return run_servo(ctl, profile, duration_s=args.duration, servo_on=args.servo_on,
-                     print_every_s=args.print_every, json_lines=args.json)
+    realtime = RealtimeOptions(args.rt_priority, args.cpu, args.lock_memory)
+    _crane, profile, ctl = open_controller(args.model, args.hw, args.payload, args.solver,
+                                           can_interface=args.can_interface,
+                                           can_channel=args.can_channel)
+    try:
+        return run_servo(ctl, profile, duration_s=args.duration, servo_on=args.servo_on,
+                         print_every_s=args.print_every, json_lines=args.json,
+                         realtime=realtime)
+    finally:
+        ctl.devices.close()
+
+
+def _cmd_home(args: argparse.Namespace) -> int:
+    """Make the drives' position reference (see robocrane.devices.reference)."""
+    from robocrane.apps.servo import load_profile
+    from robocrane.devices.home import make_home_reference
+    from robocrane.model import load_crane
+
+    profile = load_profile(args.hw, args.can_interface, args.can_channel)
+    crane = load_crane(args.model)
+    record, path = make_home_reference(profile, crane, at_home=args.at_home,
+                                       progress=None if args.json else print)
+    data = {"reference": path, "method": record.method, "node_ids": list(record.node_ids),
+            "reference_units": list(record.reference_units),
+            "reference_lengths_m": list(record.reference_lengths_m)}
+    if args.json:
+        print(json.dumps(data))
+    else:
+        print(f"reference written to {path} ({record.method}): drives at "
+              f"{list(record.reference_units)} drive units = cable lengths "
+              f"{[round(x, 4) for x in record.reference_lengths_m]} m")
+    return 0
 
 
 def _cmd_friction(args: argparse.Namespace) -> int:
@@ -95,8 +124,15 @@ def register(sub: Any) -> None:
         sp.add_argument("--json", action="store_true")
         sp.set_defaults(func=func)
         if name == "servo":
+            _bus_options(sp)
             sp.add_argument("--duration", type=float, default=None, metavar="S",
                             help="stop after this long (default: until Ctrl-C)")
+            sp.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                            help="run the loop thread SCHED_FIFO at priority N (1..99)")
+            sp.add_argument("--cpu", type=int, default=None, metavar="K",
+                            help="pin the loop thread to CPU K")
+            sp.add_argument("--lock-memory", action="store_true",
+                            help="lock the process's memory (mlockall): no page faults")
             sp.add_argument("--servo-on", action="store_true",
                             help="turn the servo on at start (else wait for the operator)")
             sp.add_argument("--print-every", type=float, default=1.0, metavar="S",
@@ -105,6 +141,28 @@ def register(sub: Any) -> None:
             sp.add_argument("--write", action="store_true",
                             help="write the result into the profile's [calibration]")
             sp.add_argument("--note", default="", help="note stored with the calibration")
+
+    sp = sub.add_parser("home", help="make the drives' position reference (CiA 402 homing, or "
+                        "at the home pose)",
+                        description="Make the position reference of the winch drives and "
+                        "write it to the profile's reference file: with [reference] method = "
+                        "\"at-home\" the crane must stand at the model's home pose (confirm "
+                        "with --at-home); with \"homing\" each drive runs its CiA 402 homing "
+                        "method (the platform supported, the cables free to move).")
+    sp.add_argument("--hw", required=True, help="hardware profile (hw/NAME.toml or a path)")
+    sp.add_argument("--model", default="nist-large")
+    sp.add_argument("--at-home", action="store_true",
+                    help="confirm that the platform stands at the model's home pose")
+    sp.add_argument("--json", action="store_true")
+    _bus_options(sp)
+    sp.set_defaults(func=_cmd_home)
+
+
+def _bus_options(sp: Any) -> None:
+    sp.add_argument("--can-interface", default=None,
+                    help="override [drives] interface (e.g. udp_multicast)")
+    sp.add_argument("--can-channel", default=None,
+                    help="override [drives] channel (e.g. the group the drive emulator printed)")
 
 
 __all__ = ["register"]
