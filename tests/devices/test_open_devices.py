@@ -153,12 +153,13 @@ HEARTBEAT_IN_PROCESS_S = 0.5
 SYNC_IN_PROCESS_S = 0.01  # and a slower PDO exchange than the profile's 4 ms
 
 
-def _can_profile(ball: SpaceballEmulator, channel: str) -> Any:
+def _can_profile(ball: SpaceballEmulator, channel: str, reference: Path) -> Any:
     return profile_with("nist-large-canopen",
                         drives={"interface": "virtual", "channel": channel,
                                 "sync_period_s": SYNC_IN_PROCESS_S},
                         operator={"port": ball.port},
-                        timeouts={"heartbeat_s": HEARTBEAT_IN_PROCESS_S})
+                        timeouts={"heartbeat_s": HEARTBEAT_IN_PROCESS_S},
+                        reference={"file": str(reference)})
 
 
 def _emulator(profile: Any, channel: str) -> Any:
@@ -177,14 +178,18 @@ def _emulator(profile: Any, channel: str) -> Any:
 
 
 @pytest.mark.slow
-def test_spaceball_drives_canopen_drives_in_servo_mode(ball: SpaceballEmulator) -> None:
+def test_spaceball_drives_canopen_drives_in_servo_mode(ball: SpaceballEmulator,
+                                                      tmp_path: Path) -> None:
     pytest.importorskip("canopen")
+    from robocrane.devices.home import make_home_reference
+
     crane = load_crane("nist-large")
     channel = f"robocrane-e2e-{uuid.uuid4().hex[:8]}"
-    profile = _can_profile(ball, channel)
+    profile = _can_profile(ball, channel, tmp_path / "reference.json")
     emu = _emulator(profile, channel)
     try:
         assert emu.analog is not None
+        make_home_reference(profile, crane, at_home=True)  # the emulated crane is at home
         with open_devices(profile, crane) as devices:
             from robocrane.devices.canopen402 import CanopenAnalogInputs, CanopenDrives
 
@@ -233,13 +238,16 @@ def test_robocrane_servo_command_runs_on_canopen(ball: SpaceballEmulator, tmp_pa
     text = text.replace('interface = "socketcan"', 'interface = "virtual"')
     text = text.replace('channel = "can0"', f'channel = "{channel}"')
     text = text.replace('port = "/dev/ttyS0"', f'port = "{ball.port}"')
-    text = text.replace("heartbeat_s = 0.1 ", f"heartbeat_s = {HEARTBEAT_IN_PROCESS_S} ")
+    text = text.replace("heartbeat_s = 0.5 ", f"heartbeat_s = {HEARTBEAT_IN_PROCESS_S} ")
     text = text.replace("sync_period_s = 0.004 ", f"sync_period_s = {SYNC_IN_PROCESS_S} ")
     hw = tmp_path / "lab.toml"
     hw.write_text(text)
     profile = load_hw_profile(hw)
     emu = _emulator(profile, channel)
     try:
+        with redirect_stdout(io.StringIO()):  # the reference: the crane stands at home
+            assert main(["home", "--hw", str(hw), "--at-home"]) == 0
+        assert (tmp_path / "lab.reference.json").exists()
         # the operator twists the ball (about crane Z) once it is initialised: a
         # reset re-zeroes the ball, so a push held through it reads zero
         def operator() -> None:
@@ -255,8 +263,11 @@ def test_robocrane_servo_command_runs_on_canopen(ball: SpaceballEmulator, tmp_pa
             code = main(["servo", "--hw", str(hw), "--duration", "5", "--servo-on", "--json",
                          "--print-every", "0.5"])
         assert code == 0
-        rows = [json.loads(line) for line in out.getvalue().splitlines()]
+        lines = [json.loads(line) for line in out.getvalue().splitlines()]
+        rows = [r for r in lines if "loop" not in r]
+        assert lines[-1]["loop"]["cycles"] > 100  # the loop's timing, at exit
         assert rows and all(not r["fault"] for r in rows)
+        assert 0.0 <= rows[0]["t_s"] < 1.0  # status times from the start
         assert rows[0]["stale_input"] and not rows[-1]["stale_input"]
         assert rows[-1]["mode"] == "rate"
         # the twist turned the platform: every cable changed length (> 1 mm), and

@@ -125,6 +125,7 @@ __all__ = [
     "fault_of_code",
     "load_eds",
     "open_network",
+    "split_udp_channel",
 ]
 
 # -- named timeouts [s, time.monotonic] ---------------------------------------------
@@ -1967,13 +1968,38 @@ def _wrapdiff(a: int, b: int, bits: int) -> int:
     return d - m if d >= m >> 1 else d
 
 
+def split_udp_channel(channel: str) -> tuple[str, int | None]:
+    """A udp_multicast channel ``GROUP`` or ``GROUP:PORT`` (IPv6: ``[GROUP]:PORT``).
+
+    python-can's udp_multicast sockets bind the port on every address, so two
+    groups on one port hear each other: the port, not the group, keeps runs apart.
+
+    Raises:
+        CanopenError: a port that is not 1..65535.
+    """
+    text = channel.strip()
+    group, port = text, None
+    if text.startswith("["):
+        host, _, rest = text[1:].partition("]")
+        group, port = host, rest[1:] if rest.startswith(":") else None
+    elif text.count(":") == 1:
+        group, port = text.split(":")
+    if port is None:
+        return group, None
+    if not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise CanopenError(0, f"udp_multicast channel {channel!r}: the port must be 1..65535")
+    return group, int(port)
+
+
 def open_network(interface: str, channel: str, bitrate: int | None = None,
                  **kwargs: Any) -> canopen.Network:
     """A connected :class:`canopen.Network` on a new python-can bus.
 
     Args:
-        interface: python-can interface (``"socketcan"``, ``"virtual"``, ...).
-        channel: its channel (``"can0"``, any name for ``virtual``).
+        interface: python-can interface (``"socketcan"``, ``"virtual"``,
+            ``"udp_multicast"``, ...).
+        channel: its channel (``"can0"``, any name for ``virtual``, ``GROUP:PORT``
+            for ``udp_multicast``, whose frames stay on this machine: TTL 0).
         bitrate: bit rate [bit/s]; not passed for ``virtual`` or when None.
         **kwargs: further python-can bus arguments.
 
@@ -1989,8 +2015,14 @@ def open_network(interface: str, channel: str, bitrate: int | None = None,
                              "pip install 'robocrane[canopen]'") from None
 
     args: dict[str, Any] = dict(kwargs)
-    if bitrate is not None and interface != "virtual":
+    if bitrate is not None and interface not in ("virtual", "udp_multicast"):
         args["bitrate"] = int(bitrate)
+    if interface == "udp_multicast":
+        channel, port = split_udp_channel(channel)
+        if port is not None:
+            args.setdefault("port", port)
+        # TTL 0: the frames never leave this machine (set hop_limit to span a LAN)
+        args.setdefault("hop_limit", 0)
     try:
         bus = can.Bus(interface=interface, channel=channel, **args)
     except (can.CanError, OSError, ValueError, ImportError) as exc:

@@ -253,6 +253,7 @@ class EmulatedDrive(_EmulatedNode):
                  lock: threading.RLock, od: Any = None) -> None:
         super().__init__(network, node_id, od or cia402_object_dictionary(node_id), lock)
         self.on_consumer: Any = None  # set by the emulator: subscribe a master heartbeat
+        self.drop_rpdos = 0
         self.motor = motor
         self.node.add_write_callback(self._on_write)
         for m in self.node.rpdo.values():
@@ -492,6 +493,9 @@ class EmulatedDrive(_EmulatedNode):
 
     def _on_rpdo(self, pdo_map: Any) -> None:
         if self.silent or self.node.nmt._state != NMT_OPERATIONAL:
+            return
+        if self.drop_rpdos > 0:  # injected: frames lost on the way
+            self.drop_rpdos -= 1
             return
         entries = [(v.index, v.subindex, bytes(v.get_data())) for v in pdo_map.map if v.length]
         # the mode first, then targets, then the controlword (a new set-point sees its target)
@@ -1050,6 +1054,11 @@ class DriveEmulator:
         else:
             self.restore_heartbeat(node_id)
 
+    def drop_rpdos(self, node_id: int, n: int = 1) -> None:
+        """Lose the next ``n`` RPDOs to ``node_id`` (a frame dropped on a loaded host)."""
+        with self.lock:
+            self.drives[node_id].drop_rpdos = int(n)
+
     def set_input(self, node_id: int, bit: int, active: bool = True) -> None:
         """Set (or clear) digital input ``bit`` of 0x60FD on ``node_id`` (an e-stop wired
         to the drive, a home switch, ...)."""
@@ -1137,10 +1146,12 @@ def parse_volts(text: str) -> dict[int, float]:
 
 
 def auto_group() -> str:
-    """A random IPv4 multicast group for a run of its own (``--channel auto``)."""
+    """A random IPv4 multicast group and port ``GROUP:PORT`` for a run of its own
+    (``--channel auto``): the port is what keeps python-can's udp_multicast runs apart."""
     import secrets
 
-    return f"239.{secrets.randbelow(256)}.{secrets.randbelow(256)}.{1 + secrets.randbelow(254)}"
+    return (f"239.{secrets.randbelow(256)}.{secrets.randbelow(256)}.{1 + secrets.randbelow(254)}"
+            f":{40000 + secrets.randbelow(20000)}")
 
 
 def run(node_ids: Sequence[int], interface: str, channel: str, bitrate: int | None = None,
