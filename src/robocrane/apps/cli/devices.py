@@ -8,9 +8,17 @@
 * ``robocrane devices spaceball-monitor --port PORT``: open a Spaceball (a real
   one or the emulator), report the detected model and print the operator input
   (axes, buttons, stale flag, throttle) ten times a second.
-* ``robocrane devices drive-emulator --channel vcan0 --nodes 1..6``: CiA 402
-  drives on a CAN bus (:mod:`robocrane.devices.drive_emulator`), for trying
-  ``hw/nist-large-canopen.toml`` on a virtual SocketCAN interface.
+* ``robocrane devices drive-emulator --interface udp_multicast --channel auto``:
+  CiA 402 drives (and ``--analog-node``: a CiA 401 A/D) on a CAN bus
+  (:mod:`robocrane.devices.drive_emulator`), for trying
+  ``hw/nist-large-canopen.toml`` without hardware (``vcan0`` where the kernel
+  has the vcan module);
+* ``robocrane devices spacenavd-emulator``: spacenavd's socket protocol on a
+  Unix socket (:mod:`robocrane.devices.spacenav_emulator`), for
+  ``hw/sim-spacenav.toml``;
+* ``robocrane devices calibrate-stewart --hw PROFILE --pose ... --pose ...``:
+  the Stewart joystick's leg calibration from readings at known handle poses,
+  written to the file ``[operator] calibration`` names.
 
 The device modules are imported only when a verb runs.
 """
@@ -57,6 +65,117 @@ def register(subparsers: Any) -> None:
                         description="Emulate CiA 402 servo drives on a CAN bus.")
     drive_emulator.add_arguments(sp)
     sp.set_defaults(func=_cmd_drive_emulator)
+
+    from robocrane.devices import spacenav_emulator
+
+    sp = sub.add_parser("spacenavd-emulator", help="spacenavd on a Unix socket",
+                        description="Emulate spacenavd (its Unix-socket protocol) for a "
+                        "SpaceMouse client; hw/sim-spacenav.toml names the default socket.")
+    spacenav_emulator.add_arguments(sp)
+    sp.set_defaults(func=_cmd_spacenavd_emulator)
+
+    sp = sub.add_parser("calibrate-stewart", help="calibrate the Stewart joystick's legs",
+                        description="Fit each leg's potentiometer (offset and gain) from "
+                        "readings at two or more known handle poses and write the "
+                        "calibration file [operator] calibration names. Readings come from "
+                        "the profile's A/D (you are asked to hold each pose) or --readings.")
+    sp.add_argument("--hw", required=True, help="hardware profile with the Stewart joystick")
+    sp.add_argument("--pose", action="append", nargs=6, type=float, required=True,
+                    metavar=("X", "Y", "Z", "RX", "RY", "RZ"),
+                    help="a known handle pose [m, rad], in the joystick's base frame; "
+                    "give two or more (the first is usually the neutral pose)")
+    sp.add_argument("--readings", default=None, metavar="FILE",
+                    help="JSON: per pose a list of six voltages (or of samples of six)")
+    sp.add_argument("--samples", type=int, default=50, help="A/D samples averaged per pose")
+    sp.add_argument("--out", default=None, help="calibration file (default: the profile's)")
+    sp.add_argument("--json", action="store_true")
+    sp.set_defaults(func=_cmd_calibrate_stewart)
+
+
+def _cmd_spacenavd_emulator(args: argparse.Namespace) -> int:
+    from robocrane.devices.spacenav_emulator import run
+
+    return run(args)
+
+
+def _cmd_calibrate_stewart(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from robocrane.devices.stewart import calibrate, save_leg_calibration
+    from robocrane.errors import RobocraneError
+    from robocrane.hwprofile import HardwareProfileError, load_hw_profile
+    from robocrane.model import load_joystick
+    from robocrane.poses import pose_from_xyzrpy
+
+    profile = load_hw_profile(args.hw)
+    op = profile.operator
+    if op.backend != "stewart-joystick":
+        raise HardwareProfileError(profile.source, "operator.backend",
+                                   "calibrate-stewart needs backend = \"stewart-joystick\"")
+    out = args.out or op.calibration
+    if not out:
+        raise HardwareProfileError(profile.source, "operator.calibration",
+                                   "name the calibration file to write (or give --out)")
+    joystick = load_joystick(op.joystick_model)
+    poses = [pose_from_xyzrpy(*p) for p in args.pose]
+    if len(poses) < 2:
+        raise RobocraneError("--pose: give two or more known poses")
+    if args.readings is not None:
+        readings = _readings_file(args.readings, len(poses))
+    else:
+        readings = _live_readings(profile, args.pose, max(1, args.samples))
+    cal = calibrate(joystick, readings, poses)
+    save_leg_calibration(out, cal, note=f"{len(poses)} poses")
+    resid = [float(np.max(np.abs(cal.volts(joystick.cable_lengths(T))
+                                 - np.mean(np.atleast_2d(r), axis=0))))
+             for T, r in zip(poses, readings, strict=True)]
+    data = {"calibration": out, "offset_v": [round(float(x), 6) for x in cal.offset_v],
+            "volts_per_m": [round(float(x), 4) for x in cal.volts_per_m],
+            "max_residual_v": round(max(resid), 6)}
+    if args.json:
+        print(json.dumps(data))
+    else:
+        print(f"calibration written to {out}: offsets {data['offset_v']} V, gains "
+              f"{data['volts_per_m']} V/m, largest residual {data['max_residual_v']} V")
+    return 0
+
+
+def _readings_file(path: str, n: int) -> list[Any]:
+    from robocrane.errors import ConfigError
+
+    try:
+        with open(path, encoding="utf-8") as f:
+            data = json.load(f)
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ConfigError(path, "", f"cannot read the readings ({exc})") from None
+    if not isinstance(data, list) or len(data) != n:
+        raise ConfigError(path, "", f"need a list of {n} readings (one per --pose)")
+    return data
+
+
+def _live_readings(profile: Any, poses: list[list[float]], samples: int) -> list[Any]:
+    """Average ``samples`` A/D readings of the joystick's legs at each pose, asking first."""
+    import numpy as np
+
+    from robocrane.devices.open import open_devices
+    from robocrane.errors import RobocraneError
+    from robocrane.model import load_crane
+
+    chans = list(profile.analog.joystick_channels)
+    with open_devices(profile, load_crane("nist-large")) as devices:
+        if devices.analog is None:
+            raise RobocraneError("the profile has no A/D to read the joystick's legs from")
+        buf = np.zeros(devices.analog.n_channels)
+        out = []
+        for k, p in enumerate(poses, start=1):
+            input(f"hold the handle at pose {k} {p} and press Enter: ")
+            rows = []
+            for _ in range(samples):
+                devices.analog.read(buf)
+                rows.append(buf[chans].copy())
+                time.sleep(0.005)
+            out.append(np.array(rows))
+        return out
 
 
 def _cmd_spaceball_emulator(args: argparse.Namespace) -> int:
