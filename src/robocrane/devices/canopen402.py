@@ -887,6 +887,25 @@ class CanopenDrives:
             CanopenError: a drive does not answer, refuses a setting, does not
                 confirm its op mode, or sends no PDO after NMT start.
         """
+
+        cfg = self.config
+        self._t_cycle = self._clock()
+        self._stop.clear()
+        period = max(MONITOR_MIN_PERIOD_S, min(cfg.heartbeat_timeout_s / 4.0,
+                                               cfg.master_heartbeat_s / 2.0))
+        self._monitor = threading.Thread(target=self._watch, args=(period,),
+                                         name="canopen402-monitor", daemon=True)
+        self._monitor.start()  # (the controller's heartbeat from the start)
+        try:
+            self._start()
+        except BaseException:
+            self._stop.set()
+            self._monitor.join(CLOSE_TIMEOUT_S)
+            self._monitor = None
+            raise
+        return self
+
+    def _start(self) -> None:
         import canopen
 
         cfg = self.config
@@ -936,14 +955,7 @@ class CanopenDrives:
                 ax.t_hb = max(ax.t_hb, now)
                 self._advance(ax, now)
             self._started = True
-        period = max(MONITOR_MIN_PERIOD_S, min(cfg.heartbeat_timeout_s / 4.0,
-                                               cfg.master_heartbeat_s / 2.0))
         self._t_cycle = self._clock()
-        self._send_master_heartbeat(self._clock())
-        self._monitor = threading.Thread(target=self._watch, args=(period,),
-                                         name="canopen402-monitor", daemon=True)
-        self._monitor.start()
-        return self
 
     def close(self) -> None:
         """Disable the drives, stop SYNC and the monitor (and disconnect an owned network)."""
@@ -953,6 +965,15 @@ class CanopenDrives:
                 self.wait_disabled(CLOSE_DISABLE_TIMEOUT_S)
             except Exception as exc:  # the bus may already be gone
                 log.warning("closing CANopen drives: %s", exc)
+        if self._started:  # a clean end: the drives stop supervising this master
+            for ax in self._axes:
+                try:
+                    if self.config.master_node_id is not None:
+                        self._sdo_write(ax, 0x1016, 0, 1)
+                    if self.config.sync_watchdog:
+                        self._sdo_write(ax, 0x1006, 0)
+                except CanopenError as exc:
+                    log.warning("closing CANopen drives: %s", exc)
         self._stop.set()
         if self._monitor is not None:
             self._monitor.join(CLOSE_TIMEOUT_S)
@@ -1190,6 +1211,7 @@ class CanopenDrives:
             deadline = time.monotonic() + timeout_s
             while True:
                 with self._lock:
+                    self._t_cycle = self._clock()  # (homing is this master's cycle now)
                     errors = [ax.node_id for ax in self._axes if ax.sw & SW_HOMING_ERROR]
                     faults = [ax.node_id for ax in self._axes if ax.flags & int(STOPPING_FAULTS)]
                     done = all(ax.sw & SW_HOMING_ATTAINED and ax.sw & SW_TARGET_REACHED
@@ -1333,7 +1355,8 @@ class CanopenDrives:
         while not self._stop.wait(period_s):
             with self._lock:
                 now = self._clock()
-                self._check_links(now)
+                if self._started:
+                    self._check_links(now)
                 self._send_master_heartbeat(now)
             self._save_positions(now)
 
@@ -1369,7 +1392,8 @@ class CanopenDrives:
         din = ax.din
         rising = din & ~ax.din_prev
         ax.din_prev = din
-        if cfg.limit_switches and rising & (DIN_NEGATIVE_LIMIT | DIN_POSITIVE_LIMIT):
+        if (cfg.limit_switches and rising & (DIN_NEGATIVE_LIMIT | DIN_POSITIVE_LIMIT)
+                and ax.mode != OpMode.HOMING):  # (homing looks for the switch)
             side = "negative" if rising & DIN_NEGATIVE_LIMIT else "positive"
             self._latch(ax, DriveFault.LIMIT_SWITCH, FAULT_CODE_OF[DriveFault.LIMIT_SWITCH],
                         now, f"{side} limit switch (0x60FD = 0x{din:08X})")

@@ -648,7 +648,9 @@ class EmulatedDrive(_EmulatedNode):
                 now - self.t_master > self.consumer[1]):
             self.t_master = None  # (monitoring restarts with the next heartbeat)
             self._lost_master(now, HEARTBEAT_ERROR_CODE)
-        if self.sync_period_s > 0 and self.t_sync is not None and (
+        if self.node.nmt._state != NMT_OPERATIONAL:
+            self.t_sync = None  # SYNC matters in operational only (re-armed by the next one)
+        elif self.sync_period_s > 0 and self.t_sync is not None and (
                 now - self.t_sync > max(SYNC_WATCHDOG_FACTOR * self.sync_period_s,
                                         SYNC_WATCHDOG_MIN_S)):
             self.t_sync = None
@@ -744,9 +746,12 @@ class EmulatedDrive(_EmulatedNode):
             self.p_ref = self.position
         elif self.mode == OpMode.PROFILE_VELOCITY:
             goal = 0.0 if halted else float(self.target_velocity)
-            if self.limits_on and ((goal > 0 and self.position >= self.limit_max) or (
-                    goal < 0 and self.position <= self.limit_min)):
-                goal = 0.0  # at a software position limit
+            if self.limits_on and goal != 0.0:  # stop at a software position limit
+                dec = float(max(self.profile_deceleration, 1))
+                room = (self.limit_max - self.position if goal > 0
+                        else self.position - self.limit_min)
+                if room <= self.v_ref * self.v_ref / (2.0 * dec) + abs(self.v_ref) * dt:
+                    goal = 0.0
             speeding_up = abs(goal) > abs(self.v_ref) and goal * self.v_ref >= 0.0
             rate = self.profile_acceleration if speeding_up else self.profile_deceleration
             self.v_ref = _toward(self.v_ref, goal, rate * dt)

@@ -122,6 +122,7 @@ FAULT_CODES: dict[int, str] = {
     0x6320: "parameter error (command refused)",
     0x7305: "incremental encoder fault",
     0x8100: "communication error",
+    0x8130: "heartbeat lost (the drive missed the controller's, or the controller the drive's)",
     0x8611: "following error",
     0x8612: "reference limit (software position limit 0x607D reached)",
     0xFF01: "limit switch active (end of cable travel)",
