@@ -6,13 +6,27 @@ python-canopen (the transport is injected: a :class:`canopen.Network` on any
 python-can bus, the virtual bus in tests). It does the same job as the seed's
 servo boards (:mod:`robocrane.sim.drives` is the simulated reference):
 
-* **start-up** (:meth:`CanopenDrives.start`, blocking, before the loop): NMT
-  pre-operational, SDO configuration (heartbeat producer 0x1017, following
-  error window 0x6065/0x6066, rated torque 0x6076, quick stop 0x605A/0x6085,
-  trapezoid profile 0x6086, interpolation period 0x60C2), the op mode set by
-  SDO and *confirmed by re-reading 0x6061* (python-canopen's ``op_mode``
-  setter can time out silently), the PDO mapping below written by SDO, NMT
-  operational, then the SYNC producer; it waits for every drive's first PDO.
+* **start-up** (:meth:`CanopenDrives.start`, blocking, before the loop): the
+  object dictionary of each drive (built in, or from its EDS/DCF:
+  :func:`load_eds`, which names any object the driver needs and the file
+  lacks); one SDO read of 0x1000 per node that must be answered once (two
+  answers: a second device, or a stale emulator, on that node id) by a CiA 402
+  device of the type the EDS says; NMT pre-operational, SDO configuration
+  (heartbeat producer 0x1017, the drive's consumer heartbeat of this master
+  0x1016 and its abort-connection option 0x6007, the SYNC period 0x1006 for
+  its SYNC watchdog, following error window 0x6065/0x6066, rated torque
+  0x6076, quick stop 0x605A/0x6085, trapezoid profile 0x6086, software
+  position limits 0x607D, interpolation period 0x60C2), the op mode set by SDO
+  and *confirmed by re-reading 0x6061* (python-canopen's ``op_mode`` setter can
+  time out silently), the PDO mapping below written by SDO, NMT operational,
+  then the SYNC producer; it waits for every drive's first PDO. The master's
+  own heartbeat (0x700 + ``master_node_id``) runs from the start.
+* **the reference** (:meth:`CanopenDrives.set_reference`,
+  :mod:`robocrane.devices.reference`): interface counts are drive positions
+  less a per-drive offset, so the model's home pose reads 0; the software
+  limits follow from it. With ``require_reference`` and none set,
+  :meth:`~CanopenDrives.enable` latches :attr:`DriveFault.NOT_REFERENCED`.
+  :meth:`~CanopenDrives.home` runs CiA 402 homing (mode 6).
 * **the cycle** (every other method): PDOs only, never an SDO; no call waits
   for the bus. The 402 state machine (switch on disabled → ready to switch on
   → switched on → operation enabled; fault → fault reset) is advanced from the
@@ -29,7 +43,7 @@ TPDOs on every SYNC, type 1)::
     RPDO4  0x6084 profile deceleration u32
     TPDO1  0x6041 statusword u16 | 0x6064 position actual i32 | 0x6061 modes display i8
     TPDO2  0x606C velocity actual i32 | 0x6077 torque actual i16 | 0x603F error code u16
-    TPDO3  0x60F4 following error actual i32
+    TPDO3  0x60F4 following error actual i32 | 0x60FD digital inputs u32
 
 Interface modes → CiA 402 modes of operation:
 
@@ -59,15 +73,26 @@ The drive's 32-bit position wraps; it is unwrapped here and presented as the
 the interface is the haul-in motor torque [N·m]; ``torque_sign`` gives the
 drive direction that hauls in, and CiA 402 torque is per mille of 0x6076.
 
-Supervision: a heartbeat older than ``heartbeat_timeout_s``, a drive whose
-NMT state leaves operational, or TPDOs that stop set
-:attr:`DriveFault.COMMUNICATION`; an EMCY sets the fault its code names
-(:func:`fault_of_code`) and the code is reported on
+Supervision, both ways. The master supervises the drives: a heartbeat older
+than ``heartbeat_timeout_s``, a drive whose NMT state leaves operational, or
+TPDOs that stop set :attr:`DriveFault.COMMUNICATION`; an EMCY sets the fault
+its code names (:func:`fault_of_code`) and the code is reported on
 :attr:`DriveStatus.fault_code`; a drive in the 402 fault state reports its
-0x603F error code. Any stopping fault of one drive halts all six
+0x603F error code; a rising limit-switch input (0x60FD bits 0/1) sets
+:attr:`DriveFault.LIMIT_SWITCH`, a drive at a software limit
+:attr:`DriveFault.POSITION_LIMIT`, the e-stop input (``estop_bit``)
+:attr:`DriveFault.ESTOP` (kept by :meth:`~CanopenDrives.reset_faults` while
+the input is active). Any stopping fault of one drive halts all six
 (:meth:`~CanopenDrives.halt_all`) at once, from the receive thread, without
 waiting for the controller. Faults stay latched until
-:meth:`~CanopenDrives.reset_faults`.
+:meth:`~CanopenDrives.reset_faults`. The drives supervise the master: its
+heartbeat, sent by the monitor thread only while the control cycle keeps
+calling :meth:`~CanopenDrives.status` (a stalled loop with enabled drives falls
+silent), and SYNC; a drive that loses either acts on 0x6007 by itself (quick
+stop by default), so a dead controller or a cut bus stops the winches without
+it. A drive whose state does not follow the controlword gets RPDO1 again
+(:data:`RPDO_REFRESH_S`), and :meth:`~CanopenDrives.wait_disabled` confirms a
+stop: a lost frame cannot leave a drive enabled.
 
 Timeouts are the named ``*_S`` constants below, in seconds of ``time.monotonic``.
 """
@@ -103,14 +128,32 @@ from robocrane.errors import RobocraneError
 if TYPE_CHECKING:
     import canopen
 
+from robocrane.devices.canopen_bus import NOTIFIER_CYCLE_S, open_network, split_udp_channel
+from robocrane.devices.cia402_dictionary import (
+    CIA401_CHANNELS,
+    CIA402_PROFILE,
+    HOMING_OBJECTS,
+    REQUIRED_OBJECTS,
+    RPDO_LAYOUT,
+    SUPERVISION_OBJECTS,
+    SYNC_WATCHDOG_OBJECTS,
+    TPDO_LAYOUT,
+    cia401_object_dictionary,
+    cia402_object_dictionary,
+    load_eds,
+)
+
 log = logging.getLogger(__name__)
 
 __all__ = [
     "BOOT_TIMEOUT_S",
     "CIA401_CHANNELS",
     "ENABLE_TIMEOUT_S",
+    "HOMING_OBJECTS",
     "MODE_SWITCH_TIMEOUT_S",
+    "NOTIFIER_CYCLE_S",
     "OPMODE_TIMEOUT_S",
+    "REQUIRED_OBJECTS",
     "STARTUP_PDO_TIMEOUT_S",
     "CanopenAnalogInputs",
     "CanopenDrives",
@@ -150,8 +193,6 @@ MONITOR_MIN_PERIOD_S: Final = 0.002
 """Shortest period of the link monitor thread."""
 CLOSE_TIMEOUT_S: Final = 1.0
 """How long :meth:`CanopenDrives.close` waits for the monitor thread."""
-NOTIFIER_CYCLE_S: Final = 0.1
-"""Receive-thread poll timeout (python-canopen's default 1 s makes closing slow)."""
 VP_MAX_DT_S: Final = 0.1
 """Longest step of the velocity-profile ramp between two calls (a stalled caller
 does not make the reference jump)."""
@@ -305,253 +346,6 @@ class CanopenError(RobocraneError):
         super().__init__(where + problem)
 
 
-# -- object dictionary ----------------------------------------------------------------
-_OD_VARIABLES: Final = (
-    # index, name, type, access, default, pdo-mappable
-    (0x1000, "Device type", "u32", "ro", 0x00020192, False),
-    (0x1001, "Error register", "u8", "ro", 0, True),
-    (0x1017, "Producer heartbeat time", "u16", "rw", 0, False),
-    (0x603F, "Error code", "u16", "ro", 0, True),
-    (0x6040, "Controlword", "u16", "rw", 0, True),
-    (0x6041, "Statusword", "u16", "ro", 0, True),
-    (0x605A, "Quick stop option code", "i16", "rw", 2, False),
-    (0x6007, "Abort connection option code", "i16", "rw", 1, False),
-    (0x6060, "Modes of operation", "i8", "rw", 0, True),
-    (0x6061, "Modes of operation display", "i8", "ro", 0, True),
-    (0x6062, "Position demand value", "i32", "ro", 0, True),
-    (0x6064, "Position actual value", "i32", "ro", 0, True),
-    (0x6065, "Following error window", "u32", "rw", 0xFFFFFFFF, False),
-    (0x6066, "Following error time out", "u16", "rw", 10, False),
-    (0x606C, "Velocity actual value", "i32", "ro", 0, True),
-    (0x6071, "Target torque", "i16", "rw", 0, True),
-    (0x6072, "Max torque", "u16", "rw", 3000, True),
-    (0x6076, "Motor rated torque", "u32", "rw", 1000, False),
-    (0x6077, "Torque actual value", "i16", "ro", 0, True),
-    (0x607A, "Target position", "i32", "rw", 0, True),
-    (0x607C, "Home offset", "i32", "rw", 0, False),
-    (0x6081, "Profile velocity", "u32", "rw", 10000, True),
-    (0x6083, "Profile acceleration", "u32", "rw", 100000, True),
-    (0x6084, "Profile deceleration", "u32", "rw", 100000, True),
-    (0x6085, "Quick stop deceleration", "u32", "rw", 200000, True),
-    (0x6086, "Motion profile type", "i16", "rw", 0, False),
-    (0x6098, "Homing method", "i8", "rw", 0, False),
-    (0x609A, "Homing acceleration", "u32", "rw", 100000, False),
-    (0x60F4, "Following error actual value", "i32", "ro", 0, True),
-    (0x60FD, "Digital inputs", "u32", "ro", 0, True),
-    (0x60FF, "Target velocity", "i32", "rw", 0, True),
-    (0x6502, "Supported drive modes", "u32", "ro",
-     (1 << 0) | (1 << 2) | (1 << 5) | (1 << 7) | (1 << 9),
-     False),
-)
-"""The objects of :func:`cia402_object_dictionary` (index, name, type, access,
-default, PDO-mappable). 0x6076 is in mN·m; 0x6072 and torques in per mille of it."""
-
-
-def _od_var(name: str, index: int, sub: int, kind: str, access: str, default: int,
-            mappable: bool = False) -> Any:
-    from canopen.objectdictionary import ODVariable
-    from canopen.objectdictionary import datatypes as dt
-
-    types = {"u8": dt.UNSIGNED8, "u16": dt.UNSIGNED16, "u32": dt.UNSIGNED32,
-             "i8": dt.INTEGER8, "i16": dt.INTEGER16, "i32": dt.INTEGER32}
-    v = ODVariable(name, index, sub)
-    v.data_type = types[kind]
-    v.access_type = access
-    v.default = default
-    v.pdo_mappable = mappable
-    return v
-
-
-def _communication_od(node_id: int, device_type: int) -> canopen.ObjectDictionary:
-    """0x1000, 0x1001, 0x1017 and four RPDOs and TPDOs, all invalid and unmapped."""
-    import canopen
-    from canopen.objectdictionary import ODRecord
-
-    var = _od_var
-    od = canopen.ObjectDictionary()
-    od.node_id = node_id
-    od.add_object(var("Device type", 0x1000, 0, "u32", "ro", device_type))
-    od.add_object(var("Error register", 0x1001, 0, "u8", "ro", 0, True))
-    od.add_object(var("Producer heartbeat time", 0x1017, 0, "u16", "rw", 0))
-    od.add_object(var("Communication cycle period", 0x1006, 0, "u32", "rw", 0))
-    hb = ODRecord("Consumer heartbeat time", 0x1016)
-    hb.add_member(var("Highest sub-index supported", 0x1016, 0, "u8", "const", 1))
-    hb.add_member(var("Consumer heartbeat time 1", 0x1016, 1, "u32", "rw", 0))
-    od.add_object(hb)
-    for base, cob, label in ((0x1400, 0x200, "RPDO"), (0x1800, 0x180, "TPDO")):
-        for n in range(4):
-            rec = ODRecord(f"{label}{n + 1} communication parameter", base + n)
-            rec.add_member(var("Highest sub-index supported", base + n, 0, "u8", "const", 5))
-            rec.add_member(var("COB-ID", base + n, 1, "u32", "rw",
-                               (1 << 31) | (cob + 0x100 * n + node_id)))
-            rec.add_member(var("Transmission type", base + n, 2, "u8", "rw", 255))
-            rec.add_member(var("Inhibit time", base + n, 3, "u16", "rw", 0))
-            rec.add_member(var("Event timer", base + n, 5, "u16", "rw", 0))
-            od.add_object(rec)
-            mrec = ODRecord(f"{label}{n + 1} mapping parameter", base + 0x200 + n)
-            mrec.add_member(var("Number of mapped objects", base + 0x200 + n, 0, "u8", "rw", 0))
-            for s in range(1, 9):
-                mrec.add_member(var(f"Mapped object {s}", base + 0x200 + n, s, "u32", "rw", 0))
-            od.add_object(mrec)
-    return od
-
-
-def cia402_object_dictionary(node_id: int) -> canopen.ObjectDictionary:
-    """The object dictionary of a CiA 402 servo drive as this package uses it.
-
-    Communication objects (0x1000, 0x1001, 0x1017, RPDO 0x1400–0x1403 /
-    0x1600–0x1603, TPDO 0x1800–0x1803 / 0x1A00–0x1A03, all PDOs invalid and
-    unmapped until the master configures them), the drive objects of
-    :data:`_OD_VARIABLES` and the interpolation period 0x60C2. The emulator
-    serves it (:class:`canopen.LocalNode`) and the driver reads it
-    (:class:`canopen.RemoteNode`): an EDS file of a real drive can replace it.
-
-    Args:
-        node_id: the node id (1..127), for the default PDO COB-IDs.
-    """
-    from canopen.objectdictionary import ODRecord
-
-    var = _od_var
-    od = _communication_od(node_id, 0x00020192)
-    for index, name, kind, access, default, mappable in _OD_VARIABLES:
-        if index >= 0x2000:
-            od.add_object(var(name, index, 0, kind, access, default, mappable))
-    for index, name, subs in (
-            (0x607D, "Software position limit", (("Min position limit", "i32", -0x80000000),
-                                                 ("Max position limit", "i32", 0x7FFFFFFF))),
-            (0x6099, "Homing speeds", (("Speed during search for switch", "u32", 1000),
-                                       ("Speed during search for zero", "u32", 100)))):
-        rec = ODRecord(name, index)
-        rec.add_member(var("Highest sub-index supported", index, 0, "u8", "const", 2))
-        for k, (sub_name, kind, default) in enumerate(subs, start=1):
-            rec.add_member(var(sub_name, index, k, kind, "rw", default))
-        od.add_object(rec)
-    ip = ODRecord("Interpolation time period", 0x60C2)
-    ip.add_member(var("Highest sub-index supported", 0x60C2, 0, "u8", "const", 2))
-    ip.add_member(var("Interpolation time period value", 0x60C2, 1, "u8", "rw", 1))
-    ip.add_member(var("Interpolation time index", 0x60C2, 2, "i8", "rw", -3))
-    od.add_object(ip)
-    return od
-
-
-CIA401_CHANNELS: Final = 16
-"""Analog inputs of the CiA 401 module (0x6401 sub-indices 1..16)."""
-
-
-def cia401_object_dictionary(node_id: int) -> canopen.ObjectDictionary:
-    """A CiA 401 I/O module with 16 analog inputs (0x6401, INTEGER16, read-only)."""
-    from canopen.objectdictionary import ODRecord
-
-    od = _communication_od(node_id, 0x000F0191)
-    rec = ODRecord("Read analogue input 16-bit", 0x6401)
-    rec.add_member(_od_var("Number of analogue inputs", 0x6401, 0, "u8", "const",
-                           CIA401_CHANNELS))
-    for k in range(1, CIA401_CHANNELS + 1):
-        rec.add_member(_od_var(f"Analogue input {k}", 0x6401, k, "i16", "ro", 0, True))
-    od.add_object(rec)
-    return od
-
-
-REQUIRED_OBJECTS: Final = (
-    (0x1000, "device type", "identification"),
-    (0x1017, "producer heartbeat time", "supervision of the drive"),
-    (0x603F, "error code", "fault reports"),
-    (0x6040, "controlword", "the CiA 402 state machine"),
-    (0x6041, "statusword", "the CiA 402 state machine"),
-    (0x605A, "quick stop option code", "stops"),
-    (0x6060, "modes of operation", "op modes"),
-    (0x6061, "modes of operation display", "op modes"),
-    (0x6064, "position actual value", "feedback"),
-    (0x6065, "following error window", "the following-error fault"),
-    (0x6066, "following error time out", "the following-error fault"),
-    (0x606C, "velocity actual value", "feedback"),
-    (0x6071, "target torque", "the torque path"),
-    (0x6076, "motor rated torque", "torque scaling"),
-    (0x6077, "torque actual value", "feedback"),
-    (0x607A, "target position", "position modes"),
-    (0x6081, "profile velocity", "profile position"),
-    (0x6083, "profile acceleration", "profiles"),
-    (0x6084, "profile deceleration", "profiles and the halt"),
-    (0x6085, "quick stop deceleration", "stops"),
-    (0x6086, "motion profile type", "profiles"),
-    (0x60C2, "interpolation time period", "cyclic synchronous modes"),
-    (0x60F4, "following error actual value", "feedback"),
-    (0x60FF, "target velocity", "profile velocity"),
-    (0x607D, "software position limit", "software position limits"),
-    (0x60FD, "digital inputs", "limit switches and the e-stop input"),
-    *((0x1400 + n, f"RPDO{n + 1} communication parameter", "PDO mapping") for n in range(4)),
-    *((0x1600 + n, f"RPDO{n + 1} mapping parameter", "PDO mapping") for n in range(4)),
-    *((0x1800 + n, f"TPDO{n + 1} communication parameter", "PDO mapping") for n in range(4)),
-    *((0x1A00 + n, f"TPDO{n + 1} mapping parameter", "PDO mapping") for n in range(4)),
-)
-"""Objects the driver needs in a drive's object dictionary (index, name, what for)."""
-SUPERVISION_OBJECTS: Final = (
-    (0x1016, "consumer heartbeat time", "the drives' supervision of the controller"),
-    (0x6007, "abort connection option code", "the drives' supervision of the controller"),
-)
-SYNC_WATCHDOG_OBJECTS: Final = (
-    (0x1006, "communication cycle period", "the drives' SYNC watchdog (drives.sync_watchdog)"),
-)
-HOMING_OBJECTS: Final = (
-    (0x607C, "home offset", "homing"),
-    (0x6098, "homing method", "homing"),
-    (0x6099, "homing speeds", "homing"),
-    (0x609A, "homing acceleration", "homing"),
-)
-CIA402_PROFILE: Final = 402
-"""Device profile number in the low 16 bits of 0x1000 of a CiA 402 drive."""
-
-
-def load_eds(path: str, node_id: int,
-             needed: Sequence[tuple[int, str, str]] = REQUIRED_OBJECTS) -> canopen.ObjectDictionary:
-    """A drive's object dictionary from an EDS or DCF file, checked for what the driver needs.
-
-    Raises:
-        CanopenError: the file is missing or does not parse, is not a CiA 402
-            device, or lacks an object the driver uses or maps (named).
-    """
-    from canopen.objectdictionary import ODRecord, ODVariable, import_od
-
-    where = f"EDS {path}"
-    try:
-        od = import_od(path, node_id)
-    except FileNotFoundError:
-        raise CanopenError(node_id, f"{where}: no such file (drives.eds)") from None
-    except Exception as exc:  # configparser, value and key errors of a broken file
-        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise CanopenError(node_id, f"{where}: cannot read it as an EDS/DCF ({first})") from None
-    for index, name, purpose in needed:
-        if index not in od:
-            raise CanopenError(node_id, f"{where} lacks 0x{index:04X} {name} (needed for "
-                               f"{purpose}): wrong EDS, or a drive without it")
-    dev = od[0x1000]
-    device_type = int(dev.default or 0) if isinstance(dev, ODVariable) else 0
-    if device_type & 0xFFFF != CIA402_PROFILE:
-        raise CanopenError(node_id, f"{where}: device type 0x1000 = 0x{device_type:08X} is not "
-                           "a CiA 402 drive (profile 402 in the low 16 bits)")
-    for layout in (*RPDO_LAYOUT, *TPDO_LAYOUT):
-        for index, _bits in layout:
-            obj = od.get(index) if hasattr(od, "get") else od[index]
-            var = obj[0] if isinstance(obj, ODRecord) else obj
-            if index in od and isinstance(var, ODVariable) and not var.pdo_mappable:
-                raise CanopenError(node_id, f"{where}: 0x{index:04X} {var.name} is not "
-                                   "PDO-mappable, but the driver maps it")
-    return od
-
-
-RPDO_LAYOUT: Final = (
-    ((0x6040, 16), (0x607A, 32), (0x6060, 8)),
-    ((0x60FF, 32), (0x6071, 16)),
-    ((0x6081, 32), (0x6083, 32)),
-    ((0x6084, 32),),
-)
-"""What each RPDO (1..4) carries: (index, bits) per mapped object."""
-TPDO_LAYOUT: Final = (
-    ((0x6041, 16), (0x6064, 32), (0x6061, 8)),
-    ((0x606C, 32), (0x6077, 16), (0x603F, 16)),
-    ((0x60F4, 32), (0x60FD, 32)),
-)
-"""What each TPDO (1..3) carries; TPDO4 is disabled."""
 _RPDO1 = struct.Struct("<Hib")
 _RPDO2 = struct.Struct("<ih")
 _RPDO3 = struct.Struct("<II")
@@ -1990,69 +1784,3 @@ def _wrapdiff(a: int, b: int, bits: int) -> int:
     m = 1 << bits
     d = (a - b) % m
     return d - m if d >= m >> 1 else d
-
-
-def split_udp_channel(channel: str) -> tuple[str, int | None]:
-    """A udp_multicast channel ``GROUP`` or ``GROUP:PORT`` (IPv6: ``[GROUP]:PORT``).
-
-    python-can's udp_multicast sockets bind the port on every address, so two
-    groups on one port hear each other: the port, not the group, keeps runs apart.
-
-    Raises:
-        CanopenError: a port that is not 1..65535.
-    """
-    text = channel.strip()
-    group, port = text, None
-    if text.startswith("["):
-        host, _, rest = text[1:].partition("]")
-        group, port = host, rest[1:] if rest.startswith(":") else None
-    elif text.count(":") == 1:
-        group, port = text.split(":")
-    if port is None:
-        return group, None
-    if not port.isdigit() or not 1 <= int(port) <= 65535:
-        raise CanopenError(0, f"udp_multicast channel {channel!r}: the port must be 1..65535")
-    return group, int(port)
-
-
-def open_network(interface: str, channel: str, bitrate: int | None = None,
-                 **kwargs: Any) -> canopen.Network:
-    """A connected :class:`canopen.Network` on a new python-can bus.
-
-    Args:
-        interface: python-can interface (``"socketcan"``, ``"virtual"``,
-            ``"udp_multicast"``, ...).
-        channel: its channel (``"can0"``, any name for ``virtual``, ``GROUP:PORT``
-            for ``udp_multicast``, whose frames stay on this machine: TTL 0).
-        bitrate: bit rate [bit/s]; not passed for ``virtual`` or when None.
-        **kwargs: further python-can bus arguments.
-
-    Raises:
-        CanopenError: the interface cannot be opened (the message says which).
-        RobocraneError: python-can or canopen is not installed.
-    """
-    try:
-        import can
-        import canopen
-    except ImportError as exc:
-        raise RobocraneError(f"CANopen support needs python-can and canopen ({exc}): "
-                             "pip install 'robocrane[canopen]'") from None
-
-    args: dict[str, Any] = dict(kwargs)
-    if bitrate is not None and interface not in ("virtual", "udp_multicast"):
-        args["bitrate"] = int(bitrate)
-    if interface == "udp_multicast":
-        channel, port = split_udp_channel(channel)
-        if port is not None:
-            args.setdefault("port", port)
-        # TTL 0: the frames never leave this machine (set hop_limit to span a LAN)
-        args.setdefault("hop_limit", 0)
-    try:
-        bus = can.Bus(interface=interface, channel=channel, **args)
-    except (can.CanError, OSError, ValueError, ImportError) as exc:
-        raise CanopenError(0, f"cannot open CAN interface {interface!r} channel {channel!r}: "
-                           f"{exc}") from exc
-    network = canopen.Network(bus)
-    network.NOTIFIER_CYCLE = NOTIFIER_CYCLE_S
-    network.connect()
-    return network

@@ -27,8 +27,25 @@ server. What a master sees is what a real drive does:
 * **faults**: a following error beyond 0x6065 for 0x6066 ms, or an injected
   one (:meth:`DriveEmulator.inject_fault`), takes the drive to *fault*, sets
   0x603F and 0x1001 and sends an EMCY; a fault reset sends the EMCY reset.
-  :meth:`~DriveEmulator.drop_heartbeat` stops a node's heartbeat and
-  :meth:`~DriveEmulator.silence` makes it fall off the bus.
+  :meth:`~DriveEmulator.drop_heartbeat` stops a node's heartbeat,
+  :meth:`~DriveEmulator.silence` makes it fall off the bus and
+  :meth:`~DriveEmulator.drop_rpdos` loses frames on their way to it.
+* **supervision of the master**: the consumer heartbeat 0x1016 (from the first
+  heartbeat heard) and the SYNC watchdog 0x1006 (in operational); a loss sends
+  EMCY 0x8130 / 0x8100 and acts on 0x6007 (1 fault, 2 disable voltage, 3 quick
+  stop), so a drive stops by itself when its master dies or the bus is cut.
+* **limits and inputs**: software position limits 0x607D (targets clamped, a
+  profile-velocity drive stops at them); limit switches at positions set with
+  :meth:`~DriveEmulator.set_limit_switches` (0x60FD bits 0/1; a rising one
+  quick-stops the drive outside homing); :meth:`~DriveEmulator.set_input` and
+  :meth:`~DriveEmulator.estop` (the interlock bit, optionally with safe torque
+  off: torque off at once, brake on, no enable while pressed).
+* **homing** (mode 6): methods 17/18 (on the negative/positive limit switch:
+  out at 0x6099:1 to the switch, back at 0x6099:2 to its edge) and 35/37 (the
+  current position); the position becomes 0x607C at the mark; other methods
+  end in a homing error (statusword bit 13).
+* **start-up**: with ``probe`` the emulator first asks the bus whether any of
+  its node ids answers already (a stale emulator on a shared group) and refuses.
 
 Positions are in drive counts (float inside, INTEGER32 with wrap on the bus),
 velocities in counts/s, torques in N·m at the motor shaft.
