@@ -496,3 +496,28 @@ def test_status_type_is_shared() -> None:
     st.fault_flags[:] = int(DriveFault.ESTOP)
     st.fault_code[:] = 0xFF02
     assert st.any_fault and "emergency stop" in st.describe()[0]
+
+
+def test_reference_file_errors_name_the_file_and_field(tmp_path: Path) -> None:
+    from robocrane.devices.reference import (
+        ReferenceError,
+        make_reference,
+        save_reference,
+        with_positions,
+    )
+
+    path = tmp_path / "ref.json"
+    path.write_text("{ not json")
+    with pytest.raises(ReferenceError, match=f"{path}: not a readable reference file"):
+        load_reference(path)
+    p = profile(tmp_path, "unused")
+    record = make_reference(p, CRANE, [0] * 6)
+    save_reference(path, record)
+    assert load_reference(path) == record  # the round trip
+    assert not list(tmp_path.glob(".ref.json.*"))  # (no temporary file left behind)
+    text = path.read_text().replace('"node_ids": [', '"node_ids": ["x", ')
+    path.write_text(text)
+    with pytest.raises(ReferenceError, match=f"{path}: node_ids: must be an array of 6"):
+        load_reference(path)
+    save_reference(path, with_positions(record, [5] * 6))
+    assert load_reference(path).last_units == (5,) * 6

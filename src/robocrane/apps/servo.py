@@ -266,6 +266,7 @@ def run_servo(ctl: Any, profile: Any, *, duration_s: float | None = None, servo_
     t0 = t_next = clock.now()
     t_end = None if duration_s is None else t_next + duration_s
     last_print = -math.inf
+    seen = -math.inf
     print(f"robocrane servo: {profile.name} ({profile.source}), period {dt * 1000:.1f} ms; "
           "Ctrl-C stops (zero commands, drives disabled)", file=sys.stderr)
     for line in notes:
@@ -280,6 +281,7 @@ def run_servo(ctl: Any, profile: Any, *, duration_s: float | None = None, servo_
             if now - last_print >= print_every_s:
                 last_print = now
                 _print_status(ctl, st, now - t0, stats, json_lines)
+                seen = _print_notices(ctl.devices.operator, seen)
             t_next += dt
             stats.record(t_start, clock.now(), t_next)
             clock.sleep_until(t_next)
@@ -309,6 +311,17 @@ def _print_status(ctl: Any, st: Any, t_rel: float, stats: LoopStats, json_lines:
               f"({xyz[0]:+.3f}, {xyz[1]:+.3f}, {xyz[2]:+.3f}) m  margin "
               f"{st.min_margin_n:8.0f} N{'  STALE' if st.stale_input else ''}  "
               f"overruns {stats.overruns}  {st.fault}", flush=True)
+
+
+def _print_notices(operator: Any, last_t: float) -> float:
+    """The operator device's notices newer than ``last_t`` (a daemon not running, a ball
+    lost) to stderr; returns the newest one's time."""
+    for n in list(getattr(operator, "notices", ())):
+        t = float(getattr(n, "t_s", -math.inf))
+        if t > last_t:
+            print(f"robocrane servo: operator: {n.kind}: {n.detail}", file=sys.stderr)
+            last_t = t
+    return last_t
 
 
 def _close(ctl: Any) -> None:

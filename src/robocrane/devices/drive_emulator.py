@@ -915,7 +915,12 @@ class DriveEmulator:
                 if self.eds is not None:
                     from canopen.objectdictionary import import_od
 
-                    od = import_od(self.eds, nid)
+                    try:
+                        od = import_od(self.eds, nid)
+                    except Exception as exc:  # a broken file: one line, not a traceback
+                        first = (str(exc).splitlines() or [type(exc).__name__])[0]
+                        raise RobocraneError(f"--eds {self.eds}: cannot read it as an EDS "
+                                             f"({first})") from None
                 d = EmulatedDrive(self.network, nid, motor, pos, self.lock, od)
                 d.on_consumer = self._consume
                 self.drives[nid] = d

@@ -272,7 +272,13 @@ def run(args: argparse.Namespace, out: Any = None) -> int:
     """Serve until Ctrl-C (or ``--duration``); prints the socket path first."""
     stream = sys.stdout if out is None else out
     t_end = math.inf if args.duration is None else time.monotonic() + args.duration
-    with SpacenavdEmulator(args.socket, protocol=args.protocol) as emu:
+    emu = SpacenavdEmulator(args.socket, protocol=args.protocol)
+    try:
+        emu.start()
+    except OSError as exc:
+        raise RobocraneError(f"--socket {args.socket}: cannot listen there "
+                             f"({exc.strerror or exc})") from None
+    with emu:
         print(f"spacenavd emulator: {emu.path} (protocol {args.protocol})", file=stream,
               flush=True)
         t0 = time.monotonic()
