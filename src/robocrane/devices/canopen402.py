@@ -526,6 +526,7 @@ class _Axis:
         self.limits: tuple[int, int] | None = None  # software limits [drive units]
         self.din = 0  # 0x60FD digital inputs
         self.din_prev = 0
+        self.at_limit = False
         self.t_sent1 = -math.inf
         self.homing_start = False
         self.pos = 0  # continuous drive position [drive units]
@@ -1180,6 +1181,16 @@ class CanopenDrives:
         except Exception as exc:  # a full disk must not stop the drives
             log.warning("saving the drive positions: %s", exc)
 
+    def _reaches_limit(self, ax: _Axis) -> bool:
+        """Whether ``ax`` has just come within :data:`SOFT_LIMIT_WINDOW_COUNTS` of a limit."""
+        lim = ax.limits
+        at = lim is not None and ax.got_tpdo1 and (
+            ax.pos <= lim[0] + SOFT_LIMIT_WINDOW_COUNTS * ax.upc
+            or ax.pos >= lim[1] - SOFT_LIMIT_WINDOW_COUNTS * ax.upc)
+        reached = at and not ax.at_limit and ax.want
+        ax.at_limit = bool(at)
+        return bool(reached)
+
     def _check_inputs(self, ax: _Axis, now: float) -> None:
         """Limit switches (rising edge) and the e-stop input (level), from 0x60FD."""
         cfg = self.config
@@ -1216,12 +1227,11 @@ class CanopenDrives:
                 self._latch(ax, DriveFault.COMMUNICATION, ax.code or COMMUNICATION_CODE, now, why)
             elif ax.flags & int(STOPPING_FAULTS):
                 continue
-            elif ax.limits is not None and ax.want and ax.got_tpdo1 and (
-                    ax.pos <= ax.limits[0] + SOFT_LIMIT_WINDOW_COUNTS * ax.upc
-                    or ax.pos >= ax.limits[1] - SOFT_LIMIT_WINDOW_COUNTS * ax.upc):
+            elif self._reaches_limit(ax):  # (on reaching it: after a reset it may back off)
+                lo, hi = ax.limits or (0, 0)
                 self._latch(ax, DriveFault.POSITION_LIMIT, FAULT_CODE_OF[
                     DriveFault.POSITION_LIMIT], now, f"software position limit reached at "
-                    f"{ax.pos} (limits {ax.limits[0]}..{ax.limits[1]} drive units)")
+                    f"{ax.pos} (limits {lo}..{hi} drive units)")
             elif (ax.want and ax.state != Cia402State.OPERATION_ENABLED
                   and now - ax.want_since > ENABLE_TIMEOUT_S):
                 ax.command = True
