@@ -276,7 +276,7 @@ def test_estop_stops_all_six_and_latches_while_pressed(tmp_path: Path, channel: 
     st = drives.status()
     assert np.all(st.fault_flags & DriveFault.ESTOP) and not st.enabled.any()
     emu.estop(False, bit=3)
-    time.sleep(0.1)
+    wait(lambda: not any(din & 0x8 for din in drives.digital_inputs()), 2.0)  # released
     drives.reset_faults()
     drives.enable()
     assert drives.wait_until(lambda s: bool(s.enabled.all()) and not s.any_fault, 3.0)

@@ -1653,6 +1653,12 @@ class CanopenDrives:
         with self._lock:
             return [ax.state for ax in self._axes]
 
+    def digital_inputs(self) -> list[int]:
+        """Each drive's digital inputs 0x60FD (from TPDO3): limit switches, home switch,
+        interlock / e-stop."""
+        with self._lock:
+            return [ax.din for ax in self._axes]
+
     def velocities_counts_s(self) -> FloatArray:
         """Velocity actual values [counts/s] (from TPDO2)."""
         with self._lock:
