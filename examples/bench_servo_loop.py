@@ -4,7 +4,8 @@ real-time options (SCHED_FIFO priority, a CPU of its own, locked memory), in one
 
 Each configuration runs in a fresh process (scheduling settings belong to a thread,
 locked memory to a process): the controller at 1 kHz in servo mode, the platform
-moved to and fro by a slow automatic twist, for ``--duration`` seconds. The table
+moved to and fro by a slow automatic twist, for ``--duration`` seconds after a 2 s
+warm-up. The table
 gives the period (start to start) median, p99, p99.9 and maximum, the overruns
 (cycles whose work ended after the next cycle's start) and the cycles late by more
 than a period, and what the operating system granted.
@@ -26,6 +27,9 @@ import time
 import tomllib
 from typing import Any
 
+WARMUP_S = 2.0
+"""Seconds at the start not counted: the first cycles load the compiled kernels (from
+the cache; compiling them afresh, after a change to the control code, takes longer)."""
 CONFIGS = {
     "default": [],
     "realtime": ["--rt-priority", "80", "--cpu", "{servo_cpu}", "--lock-memory"],
@@ -65,13 +69,15 @@ def child(args: argparse.Namespace) -> int:
 
     err = io.StringIO()
     with contextlib.redirect_stderr(err):
-        run_servo(ctl, profile, duration_s=args.duration, servo_on=True, print_every_s=1e9,
-                  realtime=rt, on_cycle=on_cycle, stats_out=stats)
+        run_servo(ctl, profile, duration_s=args.duration + WARMUP_S, servo_on=True,
+                  print_every_s=1e9, realtime=rt, on_cycle=on_cycle, stats_out=stats,
+                  warmup_s=WARMUP_S)
     devices.close()
     granted = [line.split("real time: ", 1)[1] for line in err.getvalue().splitlines()
                if "real time: " in line]
+    coarse = [(ms, n) for ms, n in stats[0].histogram(0.5)]
     print(json.dumps({"summary": stats[0].summary(), "granted": granted,
-                      "fault": ctl.status.fault}))
+                      "fault": ctl.status.fault, "histogram": coarse}))
     return 0
 
 
@@ -119,17 +125,22 @@ def main() -> int:
         return 0
     print(f"servo loop, 1 ms period, simulated crane, {args.duration:g} s per configuration, "
           f"background load {'none' if args.no_load else f'on CPU {load_cpu}'}")
-    head = (f"{'configuration':<10} {'median':>8} {'p99':>8} {'p99.9':>8} {'max':>8} "
-            f"{'overruns':>9} {'late>1p':>8}  granted")
+    head = (f"{'configuration':<10} {'median':>8} {'p99':>8} {'p99.9':>8} {'max':>9} "
+            f"{'overruns':>9} {'late>1p':>8} {'skipped':>8}  granted")
     print(head)
     print("-" * len(head))
     for name, res in results.items():
         s = res["summary"]
         print(f"{name:<10} {s['period_median_ms']:8.3f} {s['period_p99_ms']:8.3f} "
-              f"{s['period_p999_ms']:8.3f} {s['period_max_ms']:8.3f} {s['overruns']:9d} "
-              f"{s['late']:8d}  {'; '.join(res['granted']) or '-'}")
-    print("(periods in ms, start to start; overruns: work ended after the next start; "
-          "late>1p: periods above 2 ms)")
+              f"{s['period_p999_ms']:8.3f} {s['period_max_ms']:9.3f} {s['overruns']:9d} "
+              f"{s['late']:8d} {s['skipped']:8d}  {'; '.join(res['granted']) or '-'}")
+    print("(periods in ms, start to start, over all cycles; overruns: work ended after the "
+          "next start; late>1p: periods above 2 ms; skipped: periods dropped to get back on "
+          "the grid)")
+    for name, res in results.items():
+        s = res["summary"]
+        print(f"{name}: {s['cycles']} cycles, longest period at {s['period_max_at_s']:.1f} s; "
+              f"histogram (ms: count) {res['histogram']}")
     return 0
 
 

@@ -13,8 +13,11 @@ stalls it; each is reported as applied or, where the system refuses (no
 ``CAP_SYS_NICE`` / ``rtprio`` limit, no ``CAP_IPC_LOCK`` / ``memlock`` limit), with
 what to change — the loop then runs without it. Every run keeps
 :class:`LoopStats`: the period histogram (start to start), the overrun counter
-(cycles whose work ended after the next cycle's start) and cycles late by more
-than a period, reported in the status lines and at exit. Status times are seconds
+(cycles whose work ended after the next cycle's start), cycles late by more
+than a period, and the periods skipped: a loop that falls more than a period
+behind resumes on its period grid rather than running the missed cycles back
+to back (each cycle acts on the present, a burst of stale ones helps nothing).
+All are reported in the status lines and at exit. Status times are seconds
 since the loop started.
 """
 
@@ -113,7 +116,9 @@ class LoopStats:
         cycles: periods measured (start to start).
         overruns: cycles whose work ended after the next cycle's scheduled start.
         late: periods longer than twice the nominal one (a cycle late by more than a period).
-        max_s: the longest period [s].
+        skipped: periods the loop dropped after falling more than a period behind (it
+            resumes on the period grid instead of running the missed cycles back to back).
+        max_s: the longest period [s]; ``max_at_s``: when it ended [s since the start].
         hist: period histogram, bins of :data:`HIST_BIN_S` up to :data:`HIST_MAX_S`.
     """
 
@@ -121,7 +126,10 @@ class LoopStats:
     cycles: int = 0
     overruns: int = 0
     late: int = 0
+    skipped: int = 0
     max_s: float = 0.0
+    max_at_s: float = 0.0
+    t0_s: float = 0.0
     hist: list[int] = field(default_factory=lambda: [0] * (int(HIST_MAX_S / HIST_BIN_S) + 1))
     _last: float = -math.inf
 
@@ -138,6 +146,7 @@ class LoopStats:
         self.cycles += 1
         if p > self.max_s:
             self.max_s = p
+            self.max_at_s = t_start - self.t0_s
         if p > 2.0 * self.period_s:
             self.late += 1
         k = int(p / HIST_BIN_S)
@@ -159,10 +168,12 @@ class LoopStats:
     def summary(self) -> dict[str, float | int]:
         """The figures of the run [ms]."""
         return {"cycles": self.cycles, "overruns": self.overruns, "late": self.late,
+                "skipped": self.skipped,
                 "period_median_ms": round(self.percentile_s(50) * 1e3, 3),
                 "period_p99_ms": round(self.percentile_s(99) * 1e3, 3),
                 "period_p999_ms": round(self.percentile_s(99.9) * 1e3, 3),
-                "period_max_ms": round(self.max_s * 1e3, 3)}
+                "period_max_ms": round(self.max_s * 1e3, 3),
+                "period_max_at_s": round(self.max_at_s, 3)}
 
     def histogram(self, bin_ms: float = 0.1) -> list[tuple[float, int]]:
         """``(bin start [ms], count)`` of the non-empty bins, coarsened to ``bin_ms``."""
@@ -234,7 +245,7 @@ def run_servo(ctl: Any, profile: Any, *, duration_s: float | None = None, servo_
               print_every_s: float = 1.0, json_lines: bool = False,
               realtime: RealtimeOptions | None = None,
               on_cycle: Callable[[float], None] | None = None,
-              stats_out: list[LoopStats] | None = None) -> int:
+              stats_out: list[LoopStats] | None = None, warmup_s: float = 0.0) -> int:
     """The host loop: one :meth:`~robocrane.control.Controller.step` per period on the
     devices' clock until ``duration_s`` (None: until Ctrl-C), then :func:`stop_servo`.
 
@@ -242,6 +253,9 @@ def run_servo(ctl: Any, profile: Any, *, duration_s: float | None = None, servo_
         realtime: scheduling, CPU and memory locking for the loop thread.
         on_cycle: called with the time since the start before each step (benchmarks).
         stats_out: the run's :class:`LoopStats` is appended to it.
+        warmup_s: cycles in the ``warmup_s`` seconds after the first cycle are not
+            counted, nor is the first (benchmarks: the first cycle loads the compiled
+            kernels, or compiles them after a change to the control code).
 
     Raises:
         RobocraneError: ``servo_on`` while the drives have no valid position
@@ -264,9 +278,11 @@ def run_servo(ctl: Any, profile: Any, *, duration_s: float | None = None, servo_
     if stats_out is not None:
         stats_out.append(stats)
     t0 = t_next = clock.now()
+    stats.t0_s = t0
     t_end = None if duration_s is None else t_next + duration_s
     last_print = -math.inf
     seen = -math.inf
+    counted_from: float | None = None
     print(f"robocrane servo: {profile.name} ({profile.source}), period {dt * 1000:.1f} ms; "
           "Ctrl-C stops (zero commands, drives disabled)", file=sys.stderr)
     for line in notes:
@@ -283,7 +299,16 @@ def run_servo(ctl: Any, profile: Any, *, duration_s: float | None = None, servo_
                 _print_status(ctl, st, now - t0, stats, json_lines)
                 seen = _print_notices(ctl.devices.operator, seen)
             t_next += dt
-            stats.record(t_start, clock.now(), t_next)
+            t_done = clock.now()
+            if counted_from is None:
+                counted_from = t_done + warmup_s if warmup_s > 0 else t_start
+            counted = t_start >= counted_from
+            if counted:
+                stats.record(t_start, t_done, t_next)
+            if t_done > t_next + dt:  # more than a period behind: resume on the grid
+                missed = int((t_done - t_next) / dt)
+                t_next += missed * dt
+                stats.skipped += missed if counted else 0
             clock.sleep_until(t_next)
     except KeyboardInterrupt:
         pass
