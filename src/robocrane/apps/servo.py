@@ -315,10 +315,13 @@ def run_servo(ctl: Any, profile: Any, *, duration_s: float | None = None, servo_
     finally:
         stop_servo(ctl, t_next)
         summary = stats.summary()
+        hist = stats.histogram(0.5)
         if json_lines:
-            print(json.dumps({"loop": summary}), flush=True)
+            print(json.dumps({"loop": summary, "period_histogram_ms": hist}), flush=True)
         print("robocrane servo: loop " + ", ".join(f"{k} {v}" for k, v in summary.items()),
               file=sys.stderr)
+        print("robocrane servo: period histogram (ms from: cycles) "
+              + ", ".join(f"{ms:g}: {n}" for ms, n in hist), file=sys.stderr)
     return 0
 
 
