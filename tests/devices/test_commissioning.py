@@ -23,7 +23,6 @@ times plus a margin stated per test.
 from __future__ import annotations
 
 import os
-import secrets
 import signal
 import subprocess
 import sys
@@ -425,8 +424,6 @@ def test_eds_mismatches_are_reported_by_name(tmp_path: Path, channel: str, emula
 def test_an_eds_that_does_not_parse_is_a_one_line_error(tmp_path: Path, channel: str) -> None:
     bad = tmp_path / "bad.eds"
     bad.write_text("[1000\nParameterName=Device type\n\x00\x01garbage = = =\n")
-    from robocrane.apps.cli import main
-
     hw = tmp_path / "lab.toml"
     text = (HW_DIR / "nist-large-canopen.toml").read_text().replace(
         'interface = "socketcan"', 'interface = "virtual"').replace(
@@ -437,7 +434,6 @@ def test_an_eds_that_does_not_parse_is_a_one_line_error(tmp_path: Path, channel:
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "bad.eds" in lines[0] and "cannot read it" in lines[0], r.stderr
-    assert main is not None
 
 
 # -- bus set-up, A/D --------------------------------------------------------------------------
@@ -487,8 +483,7 @@ def test_udp_channels_and_bad_values() -> None:
         split_udp_channel("239.1.2.3:99999")
     with pytest.raises(RobocraneError, match="--analog"):
         parse_volts("1..6")
-    assert len({auto_group() for _ in range(20)}) > 15
-    assert secrets  # (the groups are random, not a fixed default every run shares)
+    assert len({auto_group() for _ in range(20)}) > 15  # random: no group every run shares
 
 
 def test_status_type_is_shared() -> None:

@@ -247,7 +247,7 @@ def test_robocrane_servo_command_runs_on_canopen(ball: SpaceballEmulator, tmp_pa
     try:
         with redirect_stdout(io.StringIO()):  # the reference: the crane stands at home
             assert main(["home", "--hw", str(hw), "--at-home"]) == 0
-        assert (tmp_path / "lab.reference.json").exists()
+        assert profile.reference is not None and Path(profile.reference.file).exists()
         # the operator twists the ball (about crane Z) once it is initialised: a
         # reset re-zeroes the ball, so a push held through it reads zero
         def operator() -> None:

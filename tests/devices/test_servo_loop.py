@@ -17,7 +17,6 @@ import pytest
 
 from robocrane.apps.servo import HIST_BIN_S, LoopStats, RealtimeOptions
 from robocrane.errors import RobocraneError
-from robocrane.hwprofile import HW_DIR
 
 
 def test_loop_stats_percentiles_overruns_and_late_cycles() -> None:
@@ -87,16 +86,26 @@ def test_servo_on_is_refused_without_a_reference(tmp_path: Path) -> None:
     from robocrane.devices.drive_emulator import DriveEmulator
 
     channel = f"robocrane-servo-{uuid.uuid4().hex[:8]}"
-    text = (HW_DIR / "nist-large-canopen.toml").read_text()
-    text = text.replace('interface = "socketcan"', 'interface = "virtual"')
-    text = text.replace('channel = "can0"', f'channel = "{channel}"')
-    text = text.replace('sync_period_s = 0.004 ', 'sync_period_s = 0.01 ')
-    text = text.replace('backend = "canopen"               # a CiA 401',
-                        'backend = "none"               # a CiA 401')
-    head, tail = text.split("[analog]")
-    text = head + '[analog]\nbackend = "none"\n\n[' + tail.split("\n[", 1)[1]
-    head, tail = text.split("[operator]")
-    text = head + '[operator]\nbackend = "none"\n\n[' + tail.split("\n[", 1)[1]
+    text = textwrap.dedent(f"""
+        name = "lab"
+        [control]
+        period_s = 0.004
+        [clock]
+        backend = "monotonic"
+        [drives]
+        backend = "canopen"
+        interface = "virtual"
+        channel = "{channel}"
+        node_ids = [1, 2, 3, 4, 5, 6]
+        sync_period_s = 0.01
+        [torque]
+        backend = "canopen"
+        rated_torque_nm = 1.0
+        [analog]
+        backend = "none"
+        [operator]
+        backend = "none"
+    """)
     hw = tmp_path / "lab.toml"
     hw.write_text(text)
     with DriveEmulator(range(1, 7), interface="virtual", channel=channel):
