@@ -368,8 +368,10 @@ def test_master_killed_mid_motion_the_drives_stop_by_themselves() -> None:
         finally:
             child.kill()
             child.wait(5.0)
+        first = {HEARTBEAT_ERROR_CODE: "consumer heartbeat", 0x8100: "SYNC watchdog"}[
+            min(emu.drives.values(), key=lambda d: d.comm_events[0][0]).comm_events[0][1]]
         print(f"\nmaster killed -> all six at rest and disabled: {t_stop * 1e3:.0f} ms "
-              f"(consumer heartbeat {timeout_s * 1e3:.0f} ms + quick stop)")
+              f"(first detected by the {first}; heartbeat timeout {timeout_s * 1e3:.0f} ms)")
         # the consumer time, the quick stop (2000 counts/s at 40 000 counts/s²: 50 ms) and
         # a loaded machine's scheduling
         assert t_stop < timeout_s + 1.5
