@@ -81,7 +81,6 @@ def make_home_reference(profile: HardwareProfile, crane: Crane, *, at_home: bool
         else:
             record = make_reference(profile, crane, drives.positions_drive_units())
         save_reference(ref.file, record)
-        say(f"reference written to {ref.file}")
         return record, ref.file
     finally:
         drives.close()
