@@ -15,6 +15,14 @@ MODELS = ROOT / "models"
 CRANE_MODELS = ("nist-large", "nist-mobile")
 
 
+@pytest.fixture(autouse=True)
+def _sessions_out_of_the_tree(tmp_path_factory: pytest.TempPathFactory,
+                              monkeypatch: pytest.MonkeyPatch) -> None:
+    """Servo sessions record by default: under the test's temporary directory, not the
+    working tree (subprocesses inherit the variable)."""
+    monkeypatch.setenv("ROBOCRANE_SESSION_DIR", str(tmp_path_factory.mktemp("sessions")))
+
+
 @pytest.fixture(scope="session")
 def root() -> Path:
     return ROOT

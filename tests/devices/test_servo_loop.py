@@ -111,7 +111,8 @@ def test_servo_on_is_refused_without_a_reference(tmp_path: Path) -> None:
     with DriveEmulator(range(1, 7), interface="virtual", channel=channel):
         err = io.StringIO()
         with redirect_stderr(err):
-            code = main(["servo", "--hw", str(hw), "--servo-on", "--duration", "1"])
+            code = main(["servo", "--hw", str(hw), "--servo-on", "--duration", "1",
+                         "--no-record"])
     assert code == 2
     lines = err.getvalue().strip().splitlines()
     assert len(lines) == 1 and "servo-on refused" in lines[0], lines
