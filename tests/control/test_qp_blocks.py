@@ -40,11 +40,19 @@ def test_the_table_generates_the_layout() -> None:
 
 
 def _params_read(fn: object) -> set[str]:
-    """The ``p.<name>`` fields a fill kernel's source reads."""
+    """The ``p.<name>`` fields a fill kernel's source reads — itself and the module's
+    kernels it hands ``p`` to (the dampers' shared bounds)."""
     src = textwrap.dedent(inspect.getsource(fn.py_func))  # type: ignore[attr-defined]
     tree = ast.parse(src)
-    return {n.attr for n in ast.walk(tree)
+    read = {n.attr for n in ast.walk(tree)
             if isinstance(n, ast.Attribute) and isinstance(n.value, ast.Name) and n.value.id == "p"}
+    for call in ast.walk(tree):
+        if (isinstance(call, ast.Call) and isinstance(call.func, ast.Name)
+                and any(isinstance(a, ast.Name) and a.id == "p" for a in call.args)):
+            helper = getattr(qp, call.func.id, None)
+            if helper is not None and hasattr(helper, "py_func"):
+                read |= _params_read(helper)
+    return read
 
 
 def _random_records(rng: np.random.Generator) -> tuple[np.recarray, np.recarray, np.recarray]:
@@ -239,3 +247,40 @@ def test_state_views_are_the_records_fields() -> None:
     assert n.shape == (1,) and pk.record("qp")["n_clear"] == 3
     with pytest.raises(ValueError):
         pk.view("qp.no_such_field")
+
+
+@pytest.mark.parametrize("block", ["tension", "upper-plane", "clearance"])
+def test_a_damper_met_at_speed_brakes_at_the_acceleration_limits(block: str) -> None:
+    """A damper whose row was moving towards (or past) its limit with the last twist asks
+    for no more than one cycle's braking at the platform's acceleration limits; at rest
+    the plain damper bound holds; standing still is always allowed."""
+    rng = np.random.default_rng(3)
+    q, cmd, p = _random_records(rng)
+    p.damper_gain = 0.05
+    q.t_lo_est[:] = p.t_lo_n + 10.0           # inside the band: the plain damper binds...
+    q.t_hi_est[:] = p.t_hi_n - 10.0
+    q.plane_dist[:] = p.min_plane_distance_m + 0.5
+    q.clear_d[:] = p.clearance_m + 0.5
+    spec = next(b for b in qp.BLOCKS if b.name == block)
+    n = min(spec.rows, 5)
+    c = np.zeros((spec.rows, qp.N_VARS))
+    lo = np.zeros(spec.rows)
+    hi = np.zeros(spec.rows)
+    for xi_prev in (np.zeros(6), rng.normal(size=6)):
+        cmd.xi_prev[:] = xi_prev
+        spec.fill.py_func(c, lo, hi, q, cmd, p)
+        acc = np.array([p.platform_accel_m_s2] * 3 + [p.platform_angular_accel_rad_s2] * 3)
+        rate = c[:n, :6] @ xi_prev
+        step = p.dt_s * (np.abs(c[:n, :6]) @ acc)
+        plain_lo = np.minimum(p.damper_gain * -10.0 if block == "tension" else
+                              p.damper_gain * -0.5, 0.0)
+        np.testing.assert_allclose(lo[:n], np.minimum(plain_lo, rate + step))
+        assert np.all(lo[:n] <= 0.0) and np.all(hi[:n] >= 0.0)  # zero motion is feasible
+        if not xi_prev.any():
+            np.testing.assert_allclose(lo[:n], plain_lo)
+    # fast towards the limit: the bound is the braking one, well below the plain damper's
+    k = int(np.argmax(np.abs(c[0, :6])))
+    cmd.xi_prev[:] = 0.0
+    cmd.xi_prev[k] = -50.0 * np.sign(c[0, k])
+    spec.fill.py_func(c, lo, hi, q, cmd, p)
+    assert lo[0] < plain_lo

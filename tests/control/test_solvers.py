@@ -154,7 +154,7 @@ def test_fused_qp_path_equals_prepare_then_solve(recorded: list) -> None:
         tr = simulate("nist-large", [(0.0, "button", "servo"), (0.0, "button", "rate-up"),
                                      (0.05, "input", [1, 0.3, 0, 0, 0, 0.2])],
                       duration_s=1.0, payload_mass=100.0, solver=solver,
-                      start_pose=pose_from_xyzrpy(1.1, 0, 3.0), on_controller=hook)
+                      start_pose=pose_from_xyzrpy(0.8, 0, 3.0), on_controller=hook)
         runs[solver] = (tr, log)
     (tr_gi, log_gi), (tr_daqp, log_daqp) = runs["gi"], runs["daqp"]
     assert len(log_gi) == len(log_daqp) > 100

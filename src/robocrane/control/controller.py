@@ -340,9 +340,23 @@ class Controller:
 
     def unreachable(self, pose: FloatArray) -> str:
         """Why the platform cannot be commanded to ``pose`` ("" when it can): its exact
-        tensions with the controller's payload, the upper plane's safety distance."""
+        tensions with the controller's payload, the upper plane's safety distance, and
+        the band the QP keeps the tensions in there (the margin and what accelerating
+        within the platform's limits may add or take)."""
         rep = self.crane.feasibility(pose, self.payload_mass, self.cycle.coms[1])
-        return "; ".join(rep.problems())
+        problems = rep.problems()
+        if not problems:
+            lo, hi = self.cycle.tension_band(pose)
+            t = rep.tensions
+            k = int(np.argmin(t - lo))
+            if t[k] < lo[k]:
+                problems.append(f"cable {k + 1}'s tension {t[k]:.0f} N is below the "
+                                f"{lo[k]:.0f} N the controller keeps there")
+            k = int(np.argmax(t - hi))
+            if t[k] > hi[k]:
+                problems.append(f"cable {k + 1}'s tension {t[k]:.0f} N is above the "
+                                f"{hi[k]:.0f} N the controller keeps there")
+        return "; ".join(problems)
 
     # -- the cycle ---------------------------------------------------------------
     def step(self) -> StepStatus:

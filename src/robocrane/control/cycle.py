@@ -23,7 +23,16 @@ from numpy.typing import NDArray
 
 from robocrane._jit import entry_point
 from robocrane.control.clearance import ClearanceModel
-from robocrane.control.core import check, decide, estimate, output, qp, sense, supervise
+from robocrane.control.core import (
+    check,
+    decide,
+    estimate,
+    output,
+    qp,
+    sense,
+    statics,
+    supervise,
+)
 from robocrane.control.core.shape import TwistProfile
 from robocrane.control.core.state import StatePack
 from robocrane.control.settings import ControllerSettings
@@ -75,6 +84,8 @@ class Cycle:
         v("model.gravity", crane.gravity)
         self.masses = v("model.masses", [crane.platform.mass_kg, float(payload_mass)])
         self.coms = v("model.coms", np.vstack([crane.platform.com_m, payload_com]))
+        v("model.inertias", np.stack([crane.platform.inertia_kg_m2,
+                                      payload_inertia(crane, float(payload_mass))]))
         self.extra = v("model.extra")
         plane_n, plane_d = crane.upper_plane()
         self.plane_n = v("model.plane_n", plane_n)
@@ -370,12 +381,56 @@ class Cycle:
         self.laccel_cmd[:] = 0.0
         self._reset_tracking(self.pack.array)  # (the set-points jump here, the drums do not)
 
+    def tension_band(self, pose: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """The tensions the QP keeps at ``pose`` with this cycle's loads
+        (:func:`tension_band`) [N]."""
+        p = self.pack.record("settings")["qp"]
+        m = self.pack.record("model")
+        return tension_band(self.crane, pose, self.masses, self.coms, np.array(m["inertias"]),
+                            float(p["t_lo_n"]), float(p["t_hi_n"]))
+
     def load_kernels(self, calls: tuple[tuple[Any, tuple[Any, ...]], ...]) -> None:
         """Load (or compile) the given kernels for the given arguments now: numba loads
         each on its first call otherwise, milliseconds inside the cycle that first needs
         it."""
         for fn, args in calls:
             entry_point(fn, *args)
+
+
+def tension_band(crane: Crane, pose: FloatArray, masses: FloatArray, coms: FloatArray,
+                 inertias: FloatArray, t_lo: float | None = None,
+                 t_hi: float | None = None) -> tuple[FloatArray, FloatArray]:
+    """The tensions the QP keeps at ``pose``, per cable: ``t_lo`` and ``t_hi`` (by default
+    ``t_min + margin`` and ``t_max − margin``) narrowed by what accelerating the loads
+    (``masses (2,)``, ``coms (2, 3)``, ``inertias (2, 3, 3)``: platform, payload) within
+    the platform's acceleration limits may take or add there
+    (:func:`~robocrane.control.core.statics.dynamic_tension_bound`) [N]."""
+    lo = crane.cables.t_min_n + crane.safety.tension_margin_n if t_lo is None else t_lo
+    hi = crane.cables.t_max_n - crane.safety.tension_margin_n if t_hi is None else t_hi
+    pose = np.ascontiguousarray(pose, dtype=np.float64)
+    ws = np.empty(statics.STATICS_WORKSPACE)
+    statics.tension_state(pose, crane.base_points, crane.platform_points, crane.gravity,
+                          np.ascontiguousarray(masses, dtype=np.float64),
+                          np.ascontiguousarray(coms, dtype=np.float64), np.zeros(6),
+                          np.empty((6, 6)), np.empty(6), np.empty(6), np.empty((6, 6)), ws)
+    dyn = np.empty(6)
+    lim = crane.limits
+    assert lim is not None
+    statics.dynamic_tension_bound(pose, np.ascontiguousarray(masses, dtype=np.float64),
+                                  np.ascontiguousarray(coms, dtype=np.float64),
+                                  np.ascontiguousarray(inertias, dtype=np.float64),
+                                  lim.platform_accel_m_s2, lim.platform_angular_accel_rad_s2,
+                                  ws, np.empty((6, 6)), dyn)
+    return lo + dyn, hi - dyn
+
+
+def payload_inertia(crane: Crane, payload_mass: float) -> FloatArray:
+    """The payload's inertia about its centre of mass [kg·m²]: the model's, scaled with
+    the mass carried (the model's payload shape, heavier or lighter)."""
+    p = crane.payload
+    if p.mass_kg <= 0.0:
+        return np.zeros((3, 3))
+    return np.asarray(p.inertia_kg_m2, dtype=np.float64) * (payload_mass / p.mass_kg)
 
 
 def payload_half_extents(payload_size: Any) -> FloatArray | None:
@@ -392,4 +447,5 @@ def payload_half_extents(payload_size: Any) -> FloatArray | None:
     return half
 
 
-__all__ = ["FK_MAX_ITERATIONS", "FK_TOL_M", "Cycle", "payload_half_extents"]
+__all__ = ["FK_MAX_ITERATIONS", "FK_TOL_M", "Cycle", "payload_half_extents",
+           "payload_inertia", "tension_band"]

@@ -20,7 +20,9 @@ and, in force mode, the admittance law along platform Z.
 Constraints, linearised at the commanded pose T, are declared once in
 :data:`BLOCKS` (rows of ``C``, in this order):
 
-* ``tension`` — ``t + dt·J_t·ξ ∈ [t_min + margin, t_max − margin]`` written as a
+* ``tension`` — ``t + dt·J_t·ξ ∈ [t_min + margin, t_max − margin]`` narrowed by the
+  dynamic bound (what accelerating within the platform's limits may take or add,
+  :func:`~robocrane.control.core.statics.dynamic_tension_bound`), written as a
   velocity damper: ``dt·J_t·ξ ≥ min(γ·(lo − t), 0)`` and ``≤ max(γ·(hi − t), 0)``,
   so the platform slows as it nears a limit, stops at the margin, and can
   always move away (zero motion is always feasible);
@@ -32,6 +34,11 @@ Constraints, linearised at the commanded pose T, are declared once in
   to :data:`MAX_CLEARANCE_ROWS` close pairs (unused rows are free);
 
 and bounds: the platform speed limits on v and ω; ``s ≥ 0``.
+
+Every damper is also bounded by braking (:func:`damper_lower`): a row whose rate with
+the last twist ``ξ_prev`` was beyond its damper bound may come back by one cycle's
+change at the platform's acceleration limits only (a limit met at speed is met braking,
+not with a jolt); zero motion stays feasible.
 
 **Adding a constraint** is one :class:`ConstraintBlock` in :data:`BLOCKS` (its name,
 its number of rows, its fill kernel, the parameters it reads) plus the fill kernel:
@@ -59,7 +66,12 @@ from numba import literal_unroll
 from numpy.typing import NDArray
 
 from robocrane._jit import kernel
-from robocrane.control.core.statics import STATE_OK, plane_rows, tension_state
+from robocrane.control.core.statics import (
+    STATE_OK,
+    dynamic_tension_bound,
+    plane_rows,
+    tension_state,
+)
 from robocrane.control.dualqp import GI_OK, gi_solve
 from robocrane.control.solvers import INF, STATUS_OK, QPSolver
 
@@ -124,6 +136,10 @@ PARAMS: tuple[QPParam, ...] = (
             lambda c, s: c.limits.platform_speed_m_s),
     QPParam("platform_angular_speed_rad_s", "platform angular speed limit [rad/s]",
             lambda c, s: c.limits.platform_angular_speed_rad_s),
+    QPParam("platform_accel_m_s2", "platform acceleration limit (the dynamic tension "
+            "bound) [m/s²]", lambda c, s: c.limits.platform_accel_m_s2),
+    QPParam("platform_angular_accel_rad_s2", "platform angular acceleration limit [rad/s²]",
+            lambda c, s: c.limits.platform_angular_accel_rad_s2),
 )
 
 QP_PARAMS = np.dtype([(p.name, np.float64) for p in PARAMS], align=True)
@@ -137,6 +153,50 @@ QP_PARAMS = np.dtype([(p.name, np.float64) for p in PARAMS], align=True)
 # parameter record. It writes every entry of its rows.
 
 @kernel(error_model="python")
+def _braking(row, xi_prev, dt, a_lin, a_ang):  # pragma: no cover - compiled
+    """``(rate, step)`` of a damper row ``row (N_VARS,)``: its rate with the last twist,
+    and how much that rate can change in one cycle at the platform's acceleration
+    limits (``dt·Σ_j |row_j|·a_j``)."""
+    rate = 0.0
+    step = 0.0
+    for j in range(N_TWIST):
+        rate += row[j] * xi_prev[j]
+        step += abs(row[j]) * (a_lin if j < 3 else a_ang)
+    return rate, dt * step
+
+
+@kernel(error_model="python")
+def damper_lower(row, lo, xi_prev, p):  # pragma: no cover - compiled
+    """A velocity damper's lower bound on its row: ``min(γ·lo, 0)`` — the approach slows
+    as the distance ``lo`` (to the limit, negative inside) closes and never forbids
+    standing still — but never more than the platform can brake: a row whose last rate
+    was below that may rise only by one cycle's change at the acceleration limits (a
+    limit met at speed — the platform started beyond it, an estimate jumped — is met
+    braking at the limits, not with a jolt)."""
+    d = p.damper_gain * lo
+    if d > 0.0:
+        d = 0.0
+    rate, step = _braking(row, xi_prev, p.dt_s, p.platform_accel_m_s2,
+                          p.platform_angular_accel_rad_s2)
+    return min(d, rate + step)
+
+
+@kernel(error_model="python")
+def damper_upper(row, hi, xi_prev, p):  # pragma: no cover - compiled
+    """:func:`damper_lower` for an upper bound: ``max(min(γ·hi, …), rate − step)``."""
+    d = p.damper_gain * hi
+    if d < 0.0:
+        d = 0.0
+    rate, step = _braking(row, xi_prev, p.dt_s, p.platform_accel_m_s2,
+                          p.platform_angular_accel_rad_s2)
+    return max(d, rate - step)
+
+
+_DAMPER_READS = ("dt_s", "damper_gain", "platform_accel_m_s2", "platform_angular_accel_rad_s2")
+"""The parameters every damper row reads (:func:`damper_lower`)."""
+
+
+@kernel(error_model="python")
 def fill_tension(c, lower, upper, q, cmd, p):  # pragma: no cover - compiled
     """Tensions as a velocity damper around their estimates ``t_lo_est``/``t_hi_est``."""
     for i in range(c.shape[0]):
@@ -144,10 +204,8 @@ def fill_tension(c, lower, upper, q, cmd, p):  # pragma: no cover - compiled
             c[i, j] = 0.0
         for j in range(N_TWIST):
             c[i, j] = p.dt_s * q.j_t[i, j]
-        lo = p.damper_gain * (p.t_lo_n - q.t_lo_est[i])
-        hi = p.damper_gain * (p.t_hi_n - q.t_hi_est[i])
-        lower[i] = lo if lo < 0.0 else 0.0
-        upper[i] = hi if hi > 0.0 else 0.0
+        lower[i] = damper_lower(c[i], p.t_lo_n - q.t_lo_est[i], cmd.xi_prev, p)
+        upper[i] = damper_upper(c[i], p.t_hi_n - q.t_hi_est[i], cmd.xi_prev, p)
 
 
 @kernel(error_model="python")
@@ -202,8 +260,8 @@ def fill_upper_plane(c, lower, upper, q, cmd, p):  # pragma: no cover - compiled
         c[i, 3] = dt * (ry * nz - rz * ny)
         c[i, 4] = dt * (rz * nx - rx * nz)
         c[i, 5] = dt * (rx * ny - ry * nx)
-        lo = p.damper_gain * (p.min_plane_distance_m - q.plane_dist[i])
-        lower[i] = lo if lo < 0.0 else 0.0
+        lower[i] = damper_lower(c[i], p.min_plane_distance_m - q.plane_dist[i], cmd.xi_prev,
+                                p)
         upper[i] = INF
 
 
@@ -216,8 +274,7 @@ def fill_clearance(c, lower, upper, q, cmd, p):  # pragma: no cover - compiled
         if k < q.n_clear:
             for j in range(N_TWIST):
                 c[k, j] = p.dt_s * q.clear_grad[k, j]
-            lo = p.damper_gain * (p.clearance_m - q.clear_d[k])
-            lower[k] = lo if lo < 0.0 else 0.0
+            lower[k] = damper_lower(c[k], p.clearance_m - q.clear_d[k], cmd.xi_prev, p)
         else:
             lower[k] = -INF
         upper[k] = INF
@@ -241,13 +298,13 @@ class ConstraintBlock:
 
 
 BLOCKS: tuple[ConstraintBlock, ...] = (
-    ConstraintBlock("tension", 6, fill_tension, ("dt_s", "damper_gain", "t_lo_n", "t_hi_n")),
+    ConstraintBlock("tension", 6, fill_tension, (*_DAMPER_READS, "t_lo_n", "t_hi_n")),
     ConstraintBlock("cable-speed", 6, fill_cable_speed, ("cable_speed_m_s",)),
     ConstraintBlock("cable-accel", 12, fill_cable_accel, ("cable_accel_m_s2", "dt_s")),
     ConstraintBlock("upper-plane", 6, fill_upper_plane,
-                    ("dt_s", "damper_gain", "min_plane_distance_m")),
+                    (*_DAMPER_READS, "min_plane_distance_m")),
     ConstraintBlock("clearance", MAX_CLEARANCE_ROWS, fill_clearance,
-                    ("dt_s", "damper_gain", "clearance_m")),
+                    (*_DAMPER_READS, "clearance_m")),
 )
 """The constraint rows, in order (the module docstring says what each keeps)."""
 
@@ -343,24 +400,34 @@ def fill_qp(q, cmd, weights, p):  # pragma: no cover - compiled
 def prepare(model, settings, meas, cmd, q, ws):  # pragma: no cover - compiled
     """Everything the QP needs at the commanded pose, then :func:`fill_qp`: W, the
     static tensions and their Jacobian, the plane rows, and the tension estimates the
-    limits act on (the nearer of statics and load cell to each limit when
-    ``q.use_cells``; a load cell counts against the upper limit from the alarm level
-    ``t_alarm_n`` on). Returns the :func:`tension_state` status."""
+    limits act on: the statics, and against the upper limit, when ``q.use_cells``, the
+    load cell too from the alarm level ``t_alarm_n`` on; each widened by the dynamic
+    bound. Returns the :func:`tension_state` status."""
     state = tension_state(cmd.pose, model.base_points, model.platform_points, model.gravity,
                           model.masses, model.coms, model.extra, q.w_mat, q.lengths,
                           q.tensions, q.j_t, ws.statics)
+    if state == STATE_OK:  # (W factored in ws.statics)
+        dynamic_tension_bound(cmd.pose, model.masses, model.coms, model.inertias,
+                              settings.qp.platform_accel_m_s2,
+                              settings.qp.platform_angular_accel_rad_s2, ws.statics,
+                              q.w_inv_m, q.t_dyn)
     plane_rows(cmd.pose, model.platform_points, model.plane_n, model.plane_d, q.attach_r,
                q.plane_dist)
     for i in range(3):
         q.plane_n[i] = model.plane_n[i]
     for i in range(6):
+        # the lower limits act on the statics only: the cables' own swing while the
+        # platform accelerates is inside the dynamic bound already, and fed back through
+        # the load cells it sustained a 4 Hz limit cycle (a slack cable is supervision's)
+        q.t_lo_est[i] = q.tensions[i]
         if q.use_cells != 0:
-            q.t_lo_est[i] = min(q.tensions[i], meas.t_meas[i])
             q.t_hi_est[i] = max(q.tensions[i], meas.t_meas[i] + settings.qp.t_hi_n
                                 - settings.qp.t_alarm_n)
         else:
-            q.t_lo_est[i] = q.tensions[i]
             q.t_hi_est[i] = q.tensions[i]
+        # the limits hold for every acceleration within the platform's limits
+        q.t_lo_est[i] -= q.t_dyn[i]
+        q.t_hi_est[i] += q.t_dyn[i]
     fill_qp(q, cmd, settings.weights, settings.qp)
     return state
 
@@ -516,23 +583,36 @@ def reference_qp(inp: QPInputs) -> tuple[FloatArray, FloatArray, FloatArray, Flo
         rows_l.append(lo)
         rows_u.append(hi)
 
+    acc = np.array([p["platform_accel_m_s2"]] * 3 + [p["platform_angular_accel_rad_s2"]] * 3)
+
+    def braking(rows: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Each damper row's rate with ξ_prev and its change in a cycle at the limits."""
+        return rows @ inp.xi_prev, dt * (np.abs(rows) @ acc)
+
+    def lower_of(rows: FloatArray, lo: FloatArray) -> FloatArray:
+        rate, step = braking(rows)
+        return np.minimum(np.minimum(gamma * lo, 0.0), rate + step)
+
+    def upper_of(rows: FloatArray, hi: FloatArray) -> FloatArray:
+        rate, step = braking(rows)
+        return np.maximum(np.maximum(gamma * hi, 0.0), rate - step)
+
     lspeed = -inp.w_mat.T  # L̇ = −Wᵀ ξ
-    block(dt * inp.j_t, np.minimum(gamma * (p["t_lo_n"] - inp.t_lo_est), 0.0),
-          np.maximum(gamma * (p["t_hi_n"] - inp.t_hi_est), 0.0))
+    jt = dt * inp.j_t
+    block(jt, lower_of(jt, p["t_lo_n"] - inp.t_lo_est), upper_of(jt, p["t_hi_n"] - inp.t_hi_est))
     v_max = p["cable_speed_m_s"]
     block(lspeed, np.full(6, -v_max), np.full(6, v_max))
     da = p["cable_accel_m_s2"] * dt
     block(lspeed, inp.lspeed_prev - da, np.full(6, INF), np.eye(6))
     block(lspeed, np.full(6, -INF), inp.lspeed_prev + da, -np.eye(6))
     normal = np.tile(inp.plane_n, (6, 1))
-    block(dt * np.hstack([normal, np.cross(inp.attach_r, normal)]),
-          np.minimum(gamma * (p["min_plane_distance_m"] - inp.plane_dist), 0.0),
-          np.full(6, INF))
+    plane = dt * np.hstack([normal, np.cross(inp.attach_r, normal)])
+    block(plane, lower_of(plane, p["min_plane_distance_m"] - inp.plane_dist), np.full(6, INF))
     k = len(inp.clear_d)
     clear = np.zeros((MAX_CLEARANCE_ROWS, 6))
     clear[:k] = dt * inp.clear_grad
     lo = np.full(MAX_CLEARANCE_ROWS, -INF)
-    lo[:k] = np.minimum(gamma * (p["clearance_m"] - inp.clear_d), 0.0)
+    lo[:k] = lower_of(clear[:k], p["clearance_m"] - inp.clear_d)
     block(clear, lo, np.full(MAX_CLEARANCE_ROWS, INF))
     c_mat = np.vstack(rows_c)
     v_plat, w_plat = p["platform_speed_m_s"], p["platform_angular_speed_rad_s"]

@@ -57,6 +57,7 @@ MODEL = record(
     ("gravity", F8, (3,)),                # [m/s²] in {B}
     ("masses", F8, (2,)),                 # platform, payload [kg]
     ("coms", F8, (2, 3)),                 # their centres of mass in {P} [m]
+    ("inertias", F8, (2, 3, 3)),          # their inertias about their centres, in {P}
     ("extra", F8, (6,)),                  # an added wrench (f, m) about the platform origin
     ("plane_n", F8, (3,)),                # the upper plane n·x = d (the exit points')
     ("plane_d", F8),
@@ -179,6 +180,8 @@ QP = record(
     ("plane_dist", F8, (6,)),             # attachment points below the upper plane [m]
     ("t_lo_est", F8, (6,)),               # tensions the lower / upper limits act on [N]
     ("t_hi_est", F8, (6,)),
+    ("t_dyn", F8, (6,)),                  # tension the accelerations may add or take [N]
+    ("w_inv_m", F8, (6, 6)),              # W⁻¹·(the spatial inertia at the origin)
     ("clear_grad", F8, (MAX_CLEARANCE_ROWS, 6)),
     ("clear_d", F8, (MAX_CLEARANCE_ROWS,)),
     ("n_clear", I8),                      # clearance rows in use

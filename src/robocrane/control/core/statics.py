@@ -8,7 +8,9 @@ torque paths).
   platform origin (the library's, behind :func:`robocrane.statics.gravity_wrench`);
 * :func:`lu6` / :func:`lu6_solve` / :func:`lu6_solve_columns` — W factored once for
   several right-hand sides, with the elimination of :func:`robocrane._kernels.solve6`;
-* :func:`plane_rows` — the attachment points' distances below the upper plane.
+* :func:`plane_rows` — the attachment points' distances below the upper plane;
+* :func:`dynamic_tension_bound` — how much tension accelerating the loads within the
+  platform's acceleration limits may add to or take from each cable.
 
 Loads are given as ``masses (2,)`` and ``coms (2, 3)`` (platform, payload) in {P}.
 """
@@ -167,6 +169,56 @@ def tension_state(pose, a, b, gravity, masses, coms, extra, w_mat, lengths, tens
             jac[i, j] = kmat[i, j]
     lu6_solve_columns(work, piv, jac)
     return STATE_OK
+
+
+@kernel(error_model="python")
+def dynamic_tension_bound(pose, masses, coms, inertias, a_lin, a_ang, ws, w_inv_m,
+                          out):  # pragma: no cover - compiled
+    """``out_i = Σ_j |(W⁻¹ M)_ij|·a_j``: the largest change of cable ``i``'s tension that
+    accelerating the loads at any ``(v̇, ω̇)`` with ``|v̇_j| ≤ a_lin``, ``|ω̇_j| ≤ a_ang``
+    needs (rigid body; the velocity terms are left out: at the platform's speeds they
+    are a small share). ``M`` is the loads' spatial inertia at the platform origin in
+    {B}, ``[[m·I, −m[c]×], [m[c]×, Σ_k R·I_k·Rᵀ + m_k(|c_k|²I − c_k c_kᵀ)]]`` (``c_k =
+    R·com_k``); ``w_inv_m (6, 6)`` receives ``W⁻¹ M``. ``ws`` is :func:`tension_state`'s
+    workspace right after it factored W at ``pose``."""
+    x = w_inv_m
+    for i in range(6):
+        for j in range(6):
+            x[i, j] = 0.0
+    for k in range(masses.shape[0]):
+        m = masses[k]
+        c0 = pose[0, 0] * coms[k, 0] + pose[0, 1] * coms[k, 1] + pose[0, 2] * coms[k, 2]
+        c1 = pose[1, 0] * coms[k, 0] + pose[1, 1] * coms[k, 1] + pose[1, 2] * coms[k, 2]
+        c2 = pose[2, 0] * coms[k, 0] + pose[2, 1] * coms[k, 1] + pose[2, 2] * coms[k, 2]
+        c = (c0, c1, c2)
+        cc = c0 * c0 + c1 * c1 + c2 * c2
+        for i in range(3):
+            x[i, i] += m
+        # m[c]× (lower left): the moment about the origin of accelerating the mass
+        x[3, 1] -= m * c2
+        x[3, 2] += m * c1
+        x[4, 0] += m * c2
+        x[4, 2] -= m * c0
+        x[5, 0] -= m * c1
+        x[5, 1] += m * c0
+        for i in range(3):
+            for j in range(3):
+                r = m * ((cc if i == j else 0.0) - c[i] * c[j])
+                for a in range(3):
+                    for b in range(3):
+                        r += pose[i, a] * inertias[k, a, b] * pose[j, b]
+                x[3 + i, 3 + j] += r
+    for i in range(3):  # −m[c]× (upper right) is the lower left's transpose
+        for j in range(3):
+            x[j, 3 + i] = x[3 + i, j]
+    work = view2d(ws, 18, 6, 7)
+    piv = ws[96:102]
+    lu6_solve_columns(work, piv, x)
+    for i in range(6):
+        s = 0.0
+        for j in range(3):
+            s += abs(x[i, j]) * a_lin + abs(x[i, 3 + j]) * a_ang
+        out[i] = s
 
 
 @kernel(error_model="python")
