@@ -13,9 +13,11 @@ code                 when
 ``SLACK``            a load cell reads below ``slack_n`` while the model expects a
                      taut cable: a broken or slack cable
 ``STUCK``            a cable's set-point moved on by ``stuck_counts`` encoder counts
-                     (net, in one direction) without its encoder counting once, while
-                     its load cell is ``stuck_tension_n`` off the model's tension (the
-                     drum turned unseen: a stuck or slipping roller, not a drum that
+                     (net, in one direction, away from the measured length: catching up
+                     with a drum that ran ahead does not count) without its encoder
+                     counting once, while its load cell is ``stuck_tension_n`` off
+                     the model's tension (the drum turned
+                     unseen: a stuck or slipping roller, not a drum that
                      friction holds for a few counts); without load cells, four times
                      as many counts
 ``DIVERGENCE``       a cable's measured length is ``divergence_m`` off its set-point
@@ -112,9 +114,12 @@ def supervise_into(model, p, meas, est, cmd, sup, ws, saturated, setpoint,
         # (signed: a set-point that dithers about one count at a limit moves nowhere)
         moved = (cmd.lengths[i] - sup.prev_setpoint[i]) * model.counts_per_m[i]
         sup.prev_setpoint[i] = cmd.lengths[i]
+        gap = cmd.lengths[i] - meas.lengths[i]
         if meas.counts[i] != sup.prev_counts[i] or not (setpoint and drives_follow):
             sup.stuck_acc[i] = 0.0
-        else:
+        elif gap * moved > 0.0:
+            # the set-point moving away from the still count (one catching up with a
+            # drum that ran ahead of it is no sign of a stuck encoder)
             sup.stuck_acc[i] += moved
         sup.prev_counts[i] = meas.counts[i]
         off = abs(cmd.lengths[i] - meas.lengths[i])
