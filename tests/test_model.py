@@ -125,8 +125,12 @@ def test_degenerate_explicit_geometry(good: dict[str, Any]) -> None:
     e = _err(good)
     assert e.field.startswith("geometry") and ("degenerate" in e.problem)
     # a home pose in the exit plane: every cable horizontal
-    good["geometry"] = dict(g, home_drop_m=1e-9)
+    in_plane = {k: v for k, v in g.items() if k != "home_drop_m"}
+    good["geometry"] = dict(in_plane, home_pose_xyzrpy=[0.0] * 6)
     assert "singular" in _err(good).problem
+    # a home drop no crane has (1 nm) is refused as implausible before that
+    good["geometry"] = dict(g, home_drop_m=1e-9)
+    assert "plausible range" in _err(good).problem
     # both kinds of geometry at once
     good["geometry"] = dict(g, upper_half_side_m=3.0)
     assert "not both" in _err(good).problem

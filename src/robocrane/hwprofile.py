@@ -22,11 +22,12 @@ from typing import Any, Literal, cast
 
 import numpy as np
 
-from robocrane.config import Table, read_toml
+from robocrane.config import Table, as_float, read_toml
 from robocrane.control.modes import DEFAULT_BUTTONS as SEED_BUTTONS
 from robocrane.control.modes import describe_commands, valid_command
 from robocrane.devices.interfaces import N_ANALOG_CHANNELS, N_DRIVES, FloatArray
 from robocrane.errors import ConfigError
+from robocrane.plausible import HW as HW_RANGES
 from robocrane.resources import shipped_dir
 
 DriveBackend = Literal["sim", "canopen"]
@@ -282,7 +283,7 @@ class _Table(Table):
             v = {}
         if not isinstance(v, dict):
             raise self.fail(key, "must be a table")
-        return _Table(v, self.file, self.field(key), self.error)
+        return _Table(v, self.file, self.field(key), self.error, self.ranges)
 
     def finish(self) -> None:
         unknown = sorted(set(self.data) - self._used)
@@ -369,6 +370,9 @@ def _analog(root: _Table) -> AnalogConfig:
         t.number("load_cell_offset_v", 0.0),
         _channels(t, "joystick_channels", N_DRIVES),
     )
+    if abs(cfg.load_cell_offset_v) >= cfg.range_v:
+        raise t.fail("load_cell_offset_v", f"{cfg.load_cell_offset_v:g} V lies outside the "
+                     f"input range ±{cfg.range_v:g} V (range_v)")
     if backend == "canopen":
         cfg = replace(cfg, node_id=t.integer("node_id", minimum=1, maximum=127),
                       volts_per_unit=t.number("volts_per_unit", 10.0 / 32767.0, positive=True))
@@ -394,16 +398,30 @@ def _operator(root: _Table) -> OperatorConfig:
     t = root.table("operator")
     backend = cast(OperatorBackend, _choice(t, "backend", OPERATOR_BACKENDS))
     if backend == "spaceball":
-        cfg = OperatorConfig(backend, port=t.string("port"),
+        cfg = OperatorConfig(backend, port=_port(t, "port"),
                              baudrate=t.integer("baudrate", 9600, minimum=300, maximum=115200))
-        if not cfg.port:
-            raise t.fail("port", "must name a serial port (e.g. \"/dev/ttyS0\")")
     elif backend == "stewart-joystick":
-        cfg = OperatorConfig(backend, joystick_model=t.string("model", "stewart-joystick"))
+        cfg = OperatorConfig(backend,
+                             joystick_model=t.path_value("model", "models", "stewart-joystick"))
     else:
         cfg = OperatorConfig(backend)
     t.finish()
     return cfg
+
+
+def _port(t: _Table, key: str) -> str:
+    """A serial port; ``@runtime/NAME`` is NAME in the private runtime directory
+    (:mod:`robocrane.runtime`, created and checked here, so nobody else can take it)."""
+    from robocrane import runtime
+
+    port = t.string(key)
+    if not port.strip():
+        raise t.fail(key, "must name a serial port (e.g. \"/dev/ttyS0\" or "
+                     "\"@runtime/spaceball\")")
+    try:
+        return runtime.expand(port)
+    except runtime.RuntimeDirError as exc:
+        raise t.fail(key, str(exc)) from None
 
 
 def _snap(t: _Table, key: str, dt: float, whole_s: float, what: str) -> float:
@@ -435,9 +453,10 @@ def _sim(root: _Table, period_s: float) -> SimConfig:
     damping = t.raw("platform_damping", [0.0, 0.0])
     if (not isinstance(damping, list) or len(damping) != 2
             or not all(isinstance(x, int | float) and not isinstance(x, bool) for x in damping)
-            or not all(math.isfinite(x) and x >= 0 for x in damping)):
+            or not all(math.isfinite(as_float(x)) and x >= 0 for x in damping)):
         raise t.fail("platform_damping", "must be [linear N·s/m, angular N·m·s/rad], "
                      f"two numbers not negative, got {damping!r}")
+    t.check_range("platform_damping", damping)
     cfg = SimConfig(
         physics_dt_s=snapped,
         board_dt_s=board,
@@ -487,8 +506,23 @@ def _calibration(root: _Table) -> Calibration | None:
         t.array("viscous_nm_s", (N_DRIVES,), nonnegative=True, broadcast_scalar=True),
         t.string("note", ""),
     )
+    problem = note_problem(cal.note)
+    if problem is not None:
+        raise t.fail("note", problem)
     t.finish()
     return cal
+
+
+MAX_NOTE_CHARS = 500
+
+
+def note_problem(note: str) -> str | None:
+    """What is wrong with a calibration note (one line of text), or None."""
+    if len(note) > MAX_NOTE_CHARS:
+        return f"must be at most {MAX_NOTE_CHARS} characters, got {len(note)}"
+    if any(ord(c) < 32 or ord(c) == 127 for c in note):
+        return "must be one line of text (no control characters)"
+    return None
 
 
 def load_hw_profile_data(data: dict[str, Any], file: str = "<string>") -> HardwareProfile:
@@ -497,7 +531,7 @@ def load_hw_profile_data(data: dict[str, Any], file: str = "<string>") -> Hardwa
     Raises:
         HardwareProfileError: a missing, malformed, unknown or inconsistent field.
     """
-    root = _Table(data, file, "", HardwareProfileError)
+    root = _Table(data, file, "", HardwareProfileError, HW_RANGES)
     name = root.string("name", Path(file).stem)
     description = root.string("description", "")
     ct = root.table("control", required=False)

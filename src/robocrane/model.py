@@ -32,6 +32,8 @@ from robocrane.crane import (
 )
 from robocrane.errors import ModelError
 from robocrane.kinematics import SixLegMechanism
+from robocrane.plausible import MODEL as MODEL_RANGES
+from robocrane.plausible import array_problem, gravity_problem
 from robocrane.poses import pose_from_xyzrpy
 from robocrane.resources import shipped_file
 
@@ -45,6 +47,9 @@ CABLE_LOWER = (0, 0, 1, 1, 2, 2)  # D D E E F F
 CABLE_TOWARD = (1, 0, 2, 1, 0, 2)  # A→B, B→A, B→C, C→B, C→A, A→C
 
 MAX_HOME_CONDITION = 1e6
+MIN_HANG_COS = 0.5
+"""The upper plane's normal towards the platform must lean at most 60° from +Z (the
+platform hangs at +Z, by the conventions), unless gravity_any_direction is set."""
 
 
 def seed_upper_vertices(b: float) -> FloatArray:
@@ -85,22 +90,36 @@ def seed_geometry(
     return base, plat
 
 
-def _inertia(t: Table, key: str) -> FloatArray:
-    """Inertia as three principal values or a full symmetric positive semi-definite 3×3."""
+def _inertia(t: Table, key: str, *, required: bool = False) -> FloatArray:
+    """Inertia as three principal values or a full symmetric positive semi-definite 3×3
+    (positive definite when ``required``: a platform is no point mass)."""
     if not t.has(key):
+        if required:
+            raise t.fail(key, "missing required field")
         t.raw(key, None)
         return np.zeros((3, 3))
     v = t.raw(key)
     if isinstance(v, list) and len(v) == 3 and all(not isinstance(e, list) for e in v):
         diag = t.array(key, (3,), nonnegative=True)
         out = np.diag(diag)
-    else:
-        out = np.array(t.array(key, (3, 3)))
+    else:  # (the range applies to the principal moments, not to off-diagonal entries)
+        out = np.array(t.array(key, (3, 3), ranged=False))
         if not np.allclose(out, out.T, atol=1e-9 * max(1.0, float(np.abs(out).max()))):
             raise t.fail(key, "inertia matrix must be symmetric")
+        spec = t.range_of(key)
+        if spec is not None:
+            moments = np.linalg.eigvalsh(out)
+            problem = array_problem(spec, np.where(np.abs(moments) < 1e-12 * max(
+                1.0, float(np.abs(moments).max())), 0.0, moments))
+            if problem is not None:
+                raise t.fail(key, f"principal moments {np.round(moments, 9).tolist()}: {problem}")
     eig = np.linalg.eigvalsh(out)
     if eig.min() < -1e-9 * max(1.0, float(eig.max())):
         raise t.fail(key, f"inertia must be positive semi-definite (eigenvalues {eig.tolist()})")
+    if required and eig.min() <= 1e-12 * max(1.0, float(eig.max())):
+        raise t.fail(key, f"a platform's inertia must be positive definite (principal moments "
+                     f"{np.round(np.sort(eig), 9).tolist()} kg·m²); a rigid body has no zero "
+                     "moment")
     e = np.sort(eig)
     if e[0] + e[1] < e[2] * (1.0 - 1e-9) - 1e-12:
         raise t.fail(key, "principal moments violate the triangle inequality (not a rigid body)")
@@ -108,7 +127,8 @@ def _inertia(t: Table, key: str) -> FloatArray:
     return out
 
 
-def _geometry(root: Table) -> tuple[FloatArray, FloatArray, FloatArray]:
+def _geometry(root: Table, any_direction: bool = False
+              ) -> tuple[FloatArray, FloatArray, FloatArray]:
     g = root.table("geometry")
     explicit = g.has("base_points_m") or g.has("platform_points_m")
     seed = any(g.has(k) for k in ("upper_half_side_m", "platform_half_side_m", "exit_offset_m"))
@@ -150,13 +170,25 @@ def _geometry(root: Table) -> tuple[FloatArray, FloatArray, FloatArray]:
     lengths = mech.cable_lengths(home)
     if np.any(lengths < 1e-6):
         raise g.fail("", "a leg has zero length at the home pose (degenerate geometry)")
-    cond = float(np.linalg.cond(mech.structure_matrix(home)))
+    with np.errstate(all="ignore"):
+        cond = float(np.linalg.cond(mech.structure_matrix(home)))
     if not np.isfinite(cond) or cond > MAX_HOME_CONDITION:
         raise g.fail(
             "",
             f"the structure matrix is singular at the home pose (condition {cond:.3g}); "
             "degenerate geometry (check the points and the home pose)",
         )
+    normal, _ = mech.upper_plane()
+    where = "home_pose_xyzrpy" if g.has("home_pose_xyzrpy") else "home_drop_m"
+    if not any_direction and float(normal[2]) < MIN_HANG_COS:
+        raise g.fail(where, "the platform must hang below the exit points, at +Z (the "
+                     "conventions' down; a crane set up otherwise says "
+                     "gravity_any_direction = true)")
+    below = mech.plane_distances(home)
+    if np.any(below <= 0.0):
+        i = int(np.argmin(below))
+        raise g.fail(where, f"at the home pose attachment point {i + 1} is {-below[i]:.3g} m "
+                     "above the plane of the exit points; the platform hangs below it")
     return base, plat, home
 
 
@@ -185,17 +217,27 @@ def _obstacles(root: Table) -> tuple[Obstacle, ...]:
     return tuple(out)
 
 
+def _gravity(root: Table, any_direction: bool, down: FloatArray) -> FloatArray:
+    gravity = root.array("gravity_m_s2", (3,), (0.0, 0.0, 9.80665))
+    problem = gravity_problem(gravity, any_direction, down)
+    if problem is not None:
+        raise root.fail("gravity_m_s2", problem)
+    return gravity
+
+
 def _crane(root: Table, file: str) -> Crane:
     name = root.string("name")
     root.string("description", "")
-    base, plat, home = _geometry(root)
-    gravity = root.array("gravity_m_s2", (3,), (0.0, 0.0, 9.80665))
+    any_direction = root.boolean("gravity_any_direction", False)
+    base, plat, home = _geometry(root, any_direction)
+    normal, _ = SixLegMechanism(base, plat, home).upper_plane()
+    gravity = _gravity(root, any_direction, normal)
 
     pt = root.table("platform")
     platform = MassProperties(
         pt.number("mass_kg", positive=True),
         pt.array("com_m", (3,), (0.0, 0.0, 0.0)),
-        _inertia(pt, "inertia_kg_m2"),
+        _inertia(pt, "inertia_kg_m2", required=True),
     )
     pt.finish()
 
@@ -207,9 +249,9 @@ def _crane(root: Table, file: str) -> Crane:
         pl.array("com_m", (3,), (0.0, 0.0, 0.0)),
         _inertia(pl, "inertia_kg_m2"),
     )
-    if max_mass and payload.mass_kg > max_mass:
+    if payload.mass_kg > max_mass:
         raise pl.fail("mass_kg", f"default payload {payload.mass_kg:g} kg exceeds max_mass_kg "
-                      f"{max_mass:g} kg")
+                      f"{max_mass:g} kg (the rating)")
     pl.finish()
 
     tools: dict[str, FloatArray] = {}
@@ -290,10 +332,15 @@ def _crane(root: Table, file: str) -> Crane:
     if 2.0 * safety.tension_margin_n >= t_max - t_min:
         raise st.fail("tension_margin_n", "the margins leave no room between t_min_n and t_max_n")
     st.finish()
+    full_v = sensor.offset_v + sensor.scale_v_per_m * sensor.max_deflection_m
+    if abs(full_v) > 100.0:
+        raise ft.fail("scale_v_per_m", f"the potentiometer would read {full_v:g} V at full "
+                      "deflection (offset_v + scale_v_per_m·max_deflection_m), beyond any A/D "
+                      "(±100 V)")
 
     obstacles = _obstacles(root)
     root.finish()
-    return Crane(
+    crane = Crane(
         base,
         plat,
         home,
@@ -311,6 +358,23 @@ def _crane(root: Table, file: str) -> Crane:
         safety=safety,
         obstacles=obstacles,
     )
+    _check_hangs(crane, file)
+    return crane
+
+
+def _check_hangs(crane: Crane, file: str) -> None:
+    """The cables must be able to hold the platform at home, empty and with the default
+    payload: a model that needs a cable to push is no crane."""
+    for section, mass in (("platform", 0.0), ("payload", None)):
+        if section == "payload" and crane.payload.mass_kg == 0.0:
+            continue
+        t = crane.tensions(crane.home, mass)
+        if np.any(t < 0.0):
+            i = int(np.argmin(t))
+            what = "the empty platform" if mass == 0.0 else "the platform with the default payload"
+            raise ModelError(file, section, f"the cables cannot hold {what} at the home pose: "
+                             f"cable {i + 1} would need {t[i]:.1f} N (a push); check com_m, "
+                             "mass_kg and the geometry")
 
 
 def _joystick(root: Table, file: str) -> StewartJoystick:
@@ -344,8 +408,14 @@ def _joystick(root: Table, file: str) -> StewartJoystick:
 
 
 def load_model_data(data: dict[str, Any], file: str = "<string>") -> Crane | StewartJoystick:
-    """Build a model from already-parsed TOML data (``file`` names it in errors)."""
-    root = Table(data, file, "", ModelError)
+    """Build a model from already-parsed TOML data (``file`` names it in errors).
+
+    Every number is checked against its plausible range (:data:`robocrane.plausible.MODEL`,
+    stated beside each field in ``models/README.md``)."""
+    root = Table(data, file, "", ModelError, MODEL_RANGES)
+    if "kind" not in data and "legs" in data:
+        raise root.fail("kind", "missing: this file has a joystick's [legs]; say "
+                        "kind = \"joystick\" (the default is a crane)")
     kind = root.string("kind", "crane", choices=("crane", "joystick"))
     if kind == "joystick":
         return _joystick(root, file)

@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 from robocrane.config import Table, read_toml
 from robocrane.control.dualqp import GI_OK, SETTINGS, gi_solve, workspace_sizes
 from robocrane.errors import ConfigError
+from robocrane.plausible import SOLVER as SOLVER_RANGES
 from robocrane.resources import shipped_dir
 
 FloatArray = NDArray[np.float64]
@@ -82,7 +83,7 @@ def load_solver_profile(path_or_name: str | Path) -> SolverProfile:
     p = Path(path_or_name)
     if not p.exists() and p.suffix != ".toml" and len(p.parts) == 1:
         p = SOLVERS_DIR / f"{path_or_name}.toml"
-    root = Table(read_toml(p, SolverProfileError), str(p), "", SolverProfileError)
+    root = Table(read_toml(p, SolverProfileError), str(p), "", SolverProfileError, SOLVER_RANGES)
     name = root.string("name")
     backend = root.string("backend", choices=BACKENDS)
     root.string("description", "")

@@ -42,7 +42,7 @@ from typing import Any, Final
 from robocrane.devices.spaceball_protocol import SpaceballError
 
 __all__ = ["DEFAULT_LINK_DIR", "MODELS", "SpaceballEmulator", "add_arguments", "encode_packet",
-           "escape", "main", "run"]
+           "escape", "link_dir_path", "main", "run"]
 
 MODELS: Final = {
     # model: (reply to hm, firmware, firmware date, valid buttons)
@@ -624,9 +624,24 @@ class SpaceballEmulator:
             self._packet(b"E", b"\x44\x40")  # E10 command unrecognized
 
 
-DEFAULT_LINK_DIR: Final = "/tmp/robocrane-spaceball"
+DEFAULT_LINK_DIR: Final = "@runtime"
 """Where ``robocrane devices spaceball-emulator`` puts its ``spaceball`` link by
-default: ``hw/sim-spaceball.toml`` names ``/tmp/robocrane-spaceball/spaceball``."""
+default: the private per-user runtime directory (:mod:`robocrane.runtime`, mode 0700),
+which ``hw/sim-spaceball.toml`` names as ``port = "@runtime/spaceball"``. (A fixed
+shared path such as ``/tmp/robocrane-spaceball`` let another user create it first and
+feed the crane operator input.)"""
+
+
+def link_dir_path(link_dir: str) -> Path:
+    """The directory ``--link-dir`` names: ``@runtime`` is the private runtime directory
+    (created and checked); any other directory is created if missing."""
+    from robocrane import runtime
+
+    if link_dir == DEFAULT_LINK_DIR:
+        return runtime.runtime_dir()
+    path = Path(link_dir)
+    path.mkdir(parents=True, exist_ok=True)
+    return path
 
 
 def add_arguments(ap: argparse.ArgumentParser, *, link_dir: str | None = None) -> None:
@@ -639,7 +654,8 @@ def add_arguments(ap: argparse.ArgumentParser, *, link_dir: str | None = None) -
     ap.add_argument("--handedness", choices=("left", "right"), default="left")
     ap.add_argument("--link-dir", default=link_dir,
                     help="directory for the 'spaceball' symlink (created if missing; "
-                    f"default: {link_dir or 'a new temporary directory'})")
+                    f"default: {link_dir or 'a new temporary directory'}; @runtime is the "
+                    "private per-user runtime directory)")
     ap.add_argument("--demo", action="store_true",
                     help="push the ball to and fro along X (2 s pushed, 2 s at rest)")
     ap.add_argument("--duration", type=float, default=None, metavar="S",
@@ -651,8 +667,7 @@ def run(args: argparse.Namespace, out: Any = None) -> int:
     port path first. Returns the exit status 0."""
     import sys
 
-    if args.link_dir is not None:
-        Path(args.link_dir).mkdir(parents=True, exist_ok=True)
+    link_dir = None if args.link_dir is None else link_dir_path(args.link_dir)
     emu = SpaceballEmulator(
         args.model,
         boot_delay_s=args.boot_delay,
@@ -660,7 +675,7 @@ def run(args: argparse.Namespace, out: Any = None) -> int:
         leading_nuls=args.leading_nuls,
         xoff_on_reset=args.xoff_on_reset,
         handedness=args.handedness,
-        link_dir=args.link_dir,
+        link_dir=link_dir,
     ).start()
     print(emu.port, file=sys.stdout if out is None else out, flush=True)
     t0 = time.monotonic()
@@ -678,8 +693,8 @@ def run(args: argparse.Namespace, out: Any = None) -> int:
         pass
     finally:
         emu.stop()
-        if args.link_dir is not None:
-            Path(args.link_dir, "spaceball").unlink(missing_ok=True)
+        if link_dir is not None:
+            Path(link_dir, "spaceball").unlink(missing_ok=True)
     return 0
 
 

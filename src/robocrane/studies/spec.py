@@ -50,10 +50,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from robocrane.config import Table, read_toml
+from robocrane.config import Table, read_file_bytes, read_toml
 from robocrane.crane import Crane
 from robocrane.errors import ConfigError, ModelError
-from robocrane.model import load_model_data, resolve_model_path
+from robocrane.model import load_model_data
+from robocrane.plausible import STUDY as STUDY_RANGES
 from robocrane.studies.evaluate import pack
 from robocrane.studies.grid import ORIENTATION, TRANSLATION, PoseGrid
 
@@ -132,9 +133,14 @@ def _points(t: Table, key: str, default: Any) -> list[tuple[float, float, float]
         if (not isinstance(p, list) or len(p) != 3
                 or any(isinstance(e, bool) or not isinstance(e, int | float) for e in p)):
             raise t.fail(key, f"entry {i} must be 3 numbers, got {p!r}")
-        if not all(np.isfinite(p)):
+        try:
+            xyz = (float(p[0]), float(p[1]), float(p[2]))
+        except OverflowError:
+            raise t.fail(key, f"entry {i} must be finite, got {p!r}") from None
+        if not all(np.isfinite(xyz)):
             raise t.fail(key, f"entry {i} must be finite")
-        out.append((float(p[0]), float(p[1]), float(p[2])))
+        t.check_range(key, xyz)
+        out.append(xyz)
     return out
 
 
@@ -152,7 +158,8 @@ def _grid(root: Table, kind: str) -> PoseGrid:
     ranges = [_range(g, k) for k in keys]
     raw = g.raw("cells")
     if isinstance(raw, int) and not isinstance(raw, bool):
-        cells = (raw, raw, raw)
+        cell = g.integer("cells")
+        cells = (cell, cell, cell)
     else:
         arr = g.array("cells", (3,))
         if not np.all(arr == np.round(arr)):
@@ -213,17 +220,17 @@ def _load(data: dict[str, Any], name: str, study_file: str, where: str) -> Crane
 
 def load_study_data(data: dict[str, Any], file: str = "<string>", text: str = "") -> Study:
     """Validate parsed study data (``file`` names it in errors; paths are relative to it)."""
-    root = Table(data, file, "", StudyError)
+    root = Table(data, file, "", StudyError, STUDY_RANGES)
     st = root.table("study")
     name = st.string("name")
+    grid = data.get("grid")
+    if "kind" not in st.data and isinstance(grid, dict) and "rx_rad" in grid:
+        raise st.fail("kind", "missing: the grid sweeps angles (rx_rad, ...); say "
+                      "kind = \"orientation\" (the default is a workspace study)")
     kind = st.string("kind", "workspace", choices=KINDS)
-    model_raw = st.string("model")
+    # a shipped name, or a path relative to the study file where robocrane.paths allows
+    model_path = Path(st.path_value("model", "models"))
     st.finish()
-    candidate = Path(model_raw)
-    beside = Path(file).parent / candidate
-    if not candidate.is_absolute() and file != "<string>" and beside.exists():
-        candidate = beside  # a path relative to the study file
-    model_path = resolve_model_path(candidate)  # else as given, or a shipped name
     try:
         base = read_toml(model_path, ModelError)
     except ModelError as exc:
@@ -297,4 +304,5 @@ def load_study(path: str | Path) -> Study:
     """
     p = Path(path)
     data = read_toml(p, StudyError)
-    return load_study_data(data, str(p), p.read_text(encoding="utf-8"))
+    text = read_file_bytes(p, StudyError).decode("utf-8", errors="replace")
+    return load_study_data(data, str(p), text)
