@@ -108,7 +108,12 @@ def external_wrench(crane: Crane, pose: ArrayLike, load: Load) -> FloatArray:
 
 
 def solve_tensions(w_matrix: FloatArray, w_ext: FloatArray) -> FloatArray:
-    """``t = −W⁻¹·w_ext``; raises :class:`SingularConfigurationError` when W is singular."""
+    """``t = −W⁻¹·w_ext``; raises :class:`SingularConfigurationError` when W is singular,
+    and :class:`RobocraneError` when the wrench itself is not finite (an overflow of the
+    load, which a singular W must not be blamed for)."""
+    if not np.all(np.isfinite(w_ext)):
+        raise RobocraneError(f"the external wrench {np.asarray(w_ext).tolist()} is not finite: "
+                             "the load is beyond what the arithmetic represents")
     t = np.empty(6)
     ok = _kernels.solve6(
         np.ascontiguousarray(w_matrix), np.ascontiguousarray(-w_ext), t, np.empty((6, 7))
@@ -187,6 +192,9 @@ class FeasibilityReport:
         ]
         if not np.isfinite(self.condition):
             out.append("structure matrix is singular")
+        elif not np.all(np.isfinite(self.tensions)):
+            out.append("the tensions are not finite (a load beyond what the arithmetic "
+                       "represents)")
         return out
 
 
@@ -203,8 +211,13 @@ def feasibility(crane: Crane, pose: ArrayLike, load: Load) -> FeasibilityReport:
     if not np.isfinite(cond) or cond > SINGULAR_CONDITION:
         tens = np.full(6, np.nan)
         cond = np.inf
+    elif not np.all(np.isfinite(w_ext)):
+        tens = np.full(6, np.nan)  # (reported as not finite, never as feasible)
     else:
-        tens = solve_tensions(w_matrix, w_ext)
+        try:
+            tens = solve_tensions(w_matrix, w_ext)
+        except SingularConfigurationError:  # an overflow in the solve of a regular W
+            tens = np.full(6, np.nan)
     lo, hi = crane.cables.t_min_n, crane.cables.t_max_n
     margins = np.minimum(tens - lo, hi - tens)
     if np.all(np.isnan(margins)):
@@ -217,7 +230,12 @@ def feasibility(crane: Crane, pose: ArrayLike, load: Load) -> FeasibilityReport:
     dist = crane.plane_distances(t)
     dmin = crane.safety.min_plane_distance_m
     close = tuple(int(i) for i in np.flatnonzero(dist < dmin))
-    ok = np.isfinite(cond) and not slack and not over and not close
+    # a NaN tension compares false with both limits: without this a load the arithmetic
+    # cannot represent would pass as feasible
+    finite = bool(np.all(np.isfinite(tens)) and np.all(np.isfinite(dist)))
+    if not finite:
+        min_margin = -np.inf
+    ok = np.isfinite(cond) and finite and not slack and not over and not close
     return FeasibilityReport(
         tensions=tens,
         t_min_n=lo,

@@ -40,8 +40,12 @@ SLACK = K.SLACK
 OVERLOADED = K.OVERLOADED
 TOO_CLOSE = K.TOO_CLOSE
 SINGULAR = K.SINGULAR
+NOT_FINITE = 64
+"""A tension (or the plane distance) came out NaN or infinite — a load the arithmetic
+cannot represent: never feasible (NaN compares false with both limits, so the kernel
+alone would call it feasible)."""
 STATUS_BITS = {"slack": SLACK, "overloaded": OVERLOADED, "too_close": TOO_CLOSE,
-               "singular": SINGULAR}
+               "singular": SINGULAR, "not_finite": NOT_FINITE}
 """The bits of :attr:`BatchResult.status` (0 = feasible)."""
 
 
@@ -205,7 +209,20 @@ def evaluate_raw(
         status[s] = K.SINGULAR + K.TOO_CLOSE * close
         ok = idx[~singular]
         status[ok] -= K.SUSPECT
+    _flag_not_finite(out)
     return out
+
+
+def _flag_not_finite(out: FloatArray) -> None:
+    """Mark poses whose tensions or plane distance are not finite (other than the
+    singular ones, whose NaN tensions are their report) :data:`NOT_FINITE`."""
+    tens = out[K.F_TENSIONS:K.F_TENSIONS + 6]
+    status = out[K.F_STATUS]
+    singular = (status.astype(np.int64) & K.SINGULAR) != 0
+    bad = ~(np.all(np.isfinite(tens), axis=0) & np.isfinite(out[K.F_PLANE])) & ~singular
+    if bad.any():
+        status[bad] = status[bad].astype(np.int64) | NOT_FINITE
+        out[K.F_MIN_MARGIN, bad] = -np.inf
 
 
 @dataclass(frozen=True, eq=False)
@@ -214,8 +231,8 @@ class BatchResult:
 
     Attributes:
         tensions: ``(N, 6)`` cable tensions [N] (NaN where W is singular).
-        feasible: ``(N,)`` every tension within ``[t_min, t_max]``, every attachment
-            point at least the safety distance below the upper plane, W regular.
+        feasible: ``(N,)`` every tension finite and within ``[t_min, t_max]``, every
+            attachment point at least the safety distance below the upper plane, W regular.
         min_margin: ``(N,)`` smallest ``min(t − t_min, t_max − t)`` [N] (−∞ if singular).
         limiting_cable: ``(N,)`` the cable with the smallest margin (first one on ties).
         min_plane_distance: ``(N,)`` least distance of an attachment point below the
