@@ -26,7 +26,10 @@ plate collides with obstacles (the model gives no payload geometry).
 from __future__ import annotations
 
 import math
+import tempfile
+import time
 from dataclasses import replace
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -36,7 +39,7 @@ from robocrane._cabi import NATIVE_ENV, mujoco_steppers, mujoco_structs, native_
 from robocrane.crane import Crane
 from robocrane.devices.clock import SimulatedClock
 from robocrane.devices.interfaces import N_DRIVES, FloatArray
-from robocrane.errors import RobocraneError
+from robocrane.errors import ConfigError, RobocraneError
 from robocrane.poses import as_pose
 from robocrane.sim import kernel as k
 from robocrane.sim.analog import SimAnalogInputs
@@ -49,14 +52,29 @@ from robocrane.sim.servo import BRAKE_FACTOR, tune_servo
 MAX_MODE_STEP = 0.5
 """Largest ``ω·Δt`` of the fastest mode the physics step accepts (semi-implicit
 Euler is stable below 2 and within 1 % of the frequency below about 0.5)."""
+STABLE_RADIUS = 1.0 + 1e-9
+"""Largest spectral radius of the linearised physics step accepted (1: an undamped
+mode keeps its amplitude under semi-implicit Euler; rounding aside)."""
 
 
-def fastest_mode(crane: Crane, pose: FloatArray, payload_mass: float, payload_com: FloatArray,
-                 inertial: Inertial, plate_stiffness: float, plate_mass: float) -> float:
-    """The fastest natural angular frequency of the plant at ``pose`` [rad/s]: the
-    platform on its six elastic cables (stiffness :meth:`Crane.stiffness`, mass
-    matrix of ``inertial`` about the platform origin in {B}) or the sensor plate
-    on its spring."""
+class StartPoseError(RobocraneError):
+    """The plant cannot start at the requested pose (the cables cannot hold it, the
+    sensor plate touches an obstacle)."""
+
+
+class SimParameterError(ConfigError):
+    """A model or profile parameter the simulator cannot integrate stably; ``file`` is
+    the model (or :data:`PROFILE`) and ``field`` the parameter to change."""
+
+
+PROFILE = "the hardware profile"
+"""The ``file`` of a :class:`SimParameterError` about a profile's ``[sim]`` field (the
+plant is given the profile's settings, not its file; callers that know it substitute)."""
+
+
+def mass_matrix(pose: FloatArray, inertial: Inertial) -> FloatArray:
+    """The rigid body's 6×6 mass matrix for twists ``(v, ω)`` of the platform origin in
+    {B} (``inertial`` given in {P})."""
     rot = pose[:3, :3]
     m = inertial.mass_kg
     c = rot @ inertial.com_m
@@ -66,13 +84,109 @@ def fastest_mode(crane: Crane, pose: FloatArray, payload_mass: float, payload_co
     mass[:3, 3:] = -m * cx
     mass[3:, :3] = m * cx
     mass[3:, 3:] = rot @ inertial.about(np.zeros(3)) @ rot.T
+    return mass
+
+
+def fastest_mode(crane: Crane, pose: FloatArray, payload_mass: float, payload_com: FloatArray,
+                 inertial: Inertial, plate_stiffness: float, plate_mass: float) -> float:
+    """The fastest natural angular frequency of the plant at ``pose`` [rad/s]: the
+    platform on its six elastic cables (stiffness :meth:`Crane.stiffness`, mass
+    matrix of ``inertial`` about the platform origin in {B}) or the sensor plate
+    on its spring."""
+    return max(platform_mode(crane, pose, payload_mass, payload_com, inertial),
+               math.sqrt(plate_stiffness / plate_mass))
+
+
+def platform_mode(crane: Crane, pose: FloatArray, payload_mass: float, payload_com: FloatArray,
+                  inertial: Inertial) -> float:
+    """The fastest natural angular frequency of the platform on its cables [rad/s]."""
+    mass = mass_matrix(pose, inertial)
     stiff = crane.stiffness(pose, payload_mass, payload_com)
     stiff = 0.5 * (stiff + stiff.T)
     # generalised eigenvalues of (K, M) through the Cholesky factor of M
-    low = np.linalg.cholesky(mass)
-    inv = np.linalg.inv(low)
-    w2 = float(np.abs(np.linalg.eigvalsh(inv @ stiff @ inv.T)).max())
-    return max(math.sqrt(w2), math.sqrt(plate_stiffness / plate_mass))
+    try:
+        low = np.linalg.cholesky(mass)
+        inv = np.linalg.inv(low)
+        w2 = float(np.abs(np.linalg.eigvalsh(inv @ stiff @ inv.T)).max())
+    except np.linalg.LinAlgError:
+        raise SimParameterError(crane.source or crane.name, "platform",
+                                "the mass matrix of platform + payload is not positive "
+                                "definite (check mass_kg, com_m and inertia_kg_m2)") from None
+    if not math.isfinite(w2):
+        raise SimParameterError(crane.source or crane.name, "cables.ea_n",
+                                "the platform's stiffness on its cables is not finite")
+    return math.sqrt(w2)
+
+
+def step_radius(mass: FloatArray, stiff: FloatArray, damp: FloatArray, dt: float) -> float:
+    """Spectral radius of one physics step of ``M·ẍ + D·ẋ + K·x = 0`` linearised.
+
+    The plant integrates as MuJoCo's Euler does with ``eulerdamp`` off (the damping
+    explicit, :mod:`robocrane.sim.mjcf`): ``v⁺ = v − Δt·M⁻¹(K·x + D·v)``,
+    ``x⁺ = x + Δt·v⁺``. The step is stable when the map's spectral radius is at most 1.
+    For one mode (ω, ζ) it is stable exactly when ``(ωΔt)² + 4ζωΔt < 4``, so a
+    damping ratio too large for the step makes it blow up however soft the cables are.
+    """
+    n = mass.shape[0]
+    with np.errstate(all="ignore"):
+        try:
+            minv = np.linalg.inv(mass)
+        except np.linalg.LinAlgError:
+            return math.inf
+        a_vx = -dt * (minv @ stiff)
+        a_vv = np.eye(n) - dt * (minv @ damp)
+        step = np.block([[np.eye(n) + dt * a_vx, dt * a_vv], [a_vx, a_vv]])
+    if not np.all(np.isfinite(step)):
+        return math.inf
+    return float(np.abs(np.linalg.eigvals(step)).max())
+
+
+def cable_damping(crane: Crane, lam: FloatArray, mass_kg: float, ratio: float) -> FloatArray:
+    """The cables' damping coefficients ``c_i = 2·ζ·√((EA/λ_i)·M/6)`` [N·s/m]."""
+    return np.asarray(2.0 * ratio * np.sqrt(crane.cables.ea_n / lam * mass_kg / 6.0))
+
+
+_MUJOCO_LOG: Path | None = None
+
+
+def route_mujoco_log() -> Path:
+    """Send MuJoCo's log to the private runtime directory (:mod:`robocrane.runtime`),
+    off the console; returns the log file's path.
+
+    By default MuJoCo appends its warnings to ``MUJOCO_LOG.TXT`` in the *current
+    working directory* and prints them to stdout (MuJoCo ≥ 4: its default log handler,
+    configured by ``mju_setLogConfig``, whose ``logfile`` defaults to that relative
+    name; older versions: ``mju_warning`` writes the same file unless a user warning
+    handler is set). A command run in a repository or a shared directory would litter
+    it, and the warning would break ``--json``'s one object on stdout. The plant checks
+    its own state instead (:meth:`SimulatedCrane.instability`) and the message names
+    this file.
+    """
+    global _MUJOCO_LOG
+    if _MUJOCO_LOG is not None:
+        return _MUJOCO_LOG
+    from robocrane.runtime import RuntimeDirError, runtime_dir
+
+    try:
+        directory = runtime_dir()
+    except RuntimeDirError:
+        directory = Path(tempfile.mkdtemp(prefix="robocrane-mujoco-"))  # 0700
+    path = directory / "MUJOCO_LOG.TXT"
+    config_type = getattr(mujoco, "MjLogConfig", None)
+    if config_type is not None:
+        config = config_type.get()
+        config.logfile = str(path)
+        config.logto_console = False
+        config.set()
+    else:  # pragma: no cover - MuJoCo before 4
+
+        def warn(message: str) -> None:
+            with open(path, "a", encoding="utf-8") as f:
+                f.write(f"WARNING {time.ctime()}: {message}\n")
+
+        mujoco.set_mju_user_warning(warn)
+    _MUJOCO_LOG = path
+    return path
 
 
 class SimulatedCrane:
@@ -143,12 +257,17 @@ class SimulatedCrane:
             parts.append(Inertial(self.payload_mass_kg, self.payload_com_m, pay_inertia))
         self.total_inertial = combine(parts)
         self.plate = plate_spec(crane, opts.plate_mass_kg)
-        body = subtract(self.total_inertial, plate_inertial(self.plate))
+        try:
+            body = subtract(self.total_inertial, plate_inertial(self.plate))
+        except RobocraneError as exc:
+            raise SimParameterError(crane.source or crane.name, "force_sensor.plate_half_size_m",
+                                    f"{exc} (the plate is too large or far for the platform's "
+                                    "mass and inertia)") from None
         start = np.array(crane.home if pose is None else as_pose(pose))
         t0 = crane.tensions(start, self.payload_mass_kg, self.payload_com_m)
         if np.any(t0 < 0.0):
             bad = int(np.argmin(t0))
-            raise RobocraneError(f"the cables cannot hold this pose: cable {bad + 1} would need "
+            raise StartPoseError(f"the cables cannot hold this pose: cable {bad + 1} would need "
                                  f"{t0[bad]:.1f} N (push); start at a tension-feasible pose")
         ea = crane.cables.ea_n
         lengths = crane.cable_lengths(start)
@@ -159,12 +278,20 @@ class SimulatedCrane:
         """Angular frequency of the fastest platform-on-cables or plate mode at the
         start [rad/s]."""
         if self.fastest_mode_rad_s * self.dt_s > MAX_MODE_STEP:
-            raise RobocraneError(
-                f"physics_dt_s {self.dt_s:.6g} s is too long for model {crane.name!r}: its "
+            plate = self.fastest_mode_rad_s == math.sqrt(self.plate.stiffness_n_m
+                                                         / self.plate.mass_kg)
+            raise SimParameterError(
+                crane.source or crane.name,
+                "force_sensor.stiffness_n_m" if plate else "cables.ea_n",
+                f"the hardware profile's sim.physics_dt_s ({self.dt_s:.6g} s) is too long for "
+                f"the {'sensor plate' if plate else 'platform on its cables'} this stiff: its "
                 f"fastest mode ({self.fastest_mode_rad_s:.0f} rad/s) needs a step of at most "
                 f"{MAX_MODE_STEP / self.fastest_mode_rad_s:.3g} s")
+        self._check_damping(start, lam, opts)
 
         # -- MuJoCo ---------------------------------------------------------------
+        self.mujoco_log = route_mujoco_log()
+        """Where MuJoCo's own warnings go (never the working directory)."""
         self.mjcf = build_mjcf(crane, body, self.plate, start, timestep_s=self.dt_s,
                                visual=opts.visual, tendons=opts.tendons)
         self.model = mujoco.MjModel.from_xml_string(self.mjcf)
@@ -188,7 +315,7 @@ class SimulatedCrane:
             names = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, int(g))
                      for c in d.contact[: d.ncon] for g in (c.geom1, c.geom2)}
             names.discard("sensor_plate")
-            raise RobocraneError(f"the force-sensor plate touches {', '.join(sorted(names))} at "
+            raise StartPoseError(f"the force-sensor plate touches {', '.join(sorted(names))} at "
                                  "the initial pose; start clear of obstacles")
 
         # -- kernel state ----------------------------------------------------------
@@ -236,6 +363,60 @@ class SimulatedCrane:
             self.drives.enable()
 
 
+    def _check_damping(self, start: FloatArray, lam: FloatArray, opts: SimOptions) -> None:
+        """Refuse cable or platform damping the explicit physics step cannot integrate
+        (:func:`step_radius` of the platform on its cables at the start pose), naming
+        the parameter and the largest value that would do."""
+        crane = self.crane
+        mass = mass_matrix(start, self.total_inertial)
+        stiff = crane.stiffness(start, self.payload_mass_kg, self.payload_com_m)
+        stiff = 0.5 * (stiff + stiff.T)
+        w = crane.structure_matrix(start)
+        lin, ang = opts.platform_damping
+        drag = np.diag([lin, lin, lin, ang, ang, ang])
+        m_kg = self.total_inertial.mass_kg
+
+        def radius(ratio: float, drag_scale: float = 1.0) -> float:
+            c = cable_damping(crane, lam, m_kg, ratio)
+            return step_radius(mass, stiff, (w * c) @ w.T + drag_scale * drag, self.dt_s)
+
+        zeta = crane.cables.damping_ratio
+        if radius(zeta) <= STABLE_RADIUS:
+            return
+        if radius(0.0) > STABLE_RADIUS:
+            hi_d, lo_d = 1.0, 0.0
+            for _ in range(50):
+                mid = 0.5 * (lo_d + hi_d)
+                lo_d, hi_d = (mid, hi_d) if radius(0.0, mid) <= STABLE_RADIUS else (lo_d, mid)
+            raise SimParameterError(
+                PROFILE, "sim.platform_damping",
+                f"[{lin:g}, {ang:g}] is too much explicit drag for the physics step "
+                f"({self.dt_s:.6g} s): the simulation would blow up; at most about "
+                f"[{lo_d * lin:.3g}, {lo_d * ang:.3g}] is stable")
+        lo, hi = 0.0, min(zeta, 1e3)
+        for _ in range(50):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if radius(mid) <= STABLE_RADIUS else (lo, mid)
+        raise SimParameterError(
+            crane.source or crane.name, "cables.damping_ratio",
+            f"{zeta:g} makes the cables' explicit damping unstable at the physics step "
+            f"({self.dt_s:.6g} s, the hardware profile's sim.physics_dt_s): the largest "
+            f"stable ratio here is {lo:.3g}")
+
+    def instability(self) -> str | None:
+        """Why the simulation has gone unstable (MuJoCo's warnings: NaN, infinite or huge
+        positions, velocities or accelerations), or None while it is sound."""
+        d = self.data
+        bad = [name for name, w in (("positions", mujoco.mjtWarning.mjWARN_BADQPOS),
+                                    ("velocities", mujoco.mjtWarning.mjWARN_BADQVEL),
+                                    ("accelerations", mujoco.mjtWarning.mjWARN_BADQACC))
+               if d.warning[int(w)].number > 0]
+        if not bad and np.all(np.isfinite(self._qpos)) and np.all(np.isfinite(self._qvel)):
+            return None
+        what = ", ".join(bad) or "state"
+        return (f"the simulation went unstable by {self.time_s:.3f} s (NaN or huge {what}; "
+                f"MuJoCo's log: {self.mujoco_log})")
+
     def _parameters(self, lam: FloatArray) -> np.ndarray:
         """The kernel's parameter rows (``kernel.P_*``) from the model and the gains.
 
@@ -253,8 +434,8 @@ class SimulatedCrane:
         p[k.P_B] = w.viscous_friction_nm_s
         p[k.P_TLIM] = w.torque_limit_nm
         p[k.P_EA] = ea
-        p[k.P_CD] = 2.0 * crane.cables.damping_ratio * np.sqrt(
-            ea / lam * self.total_inertial.mass_kg / 6.0)
+        p[k.P_CD] = cable_damping(crane, lam, self.total_inertial.mass_kg,
+                                  crane.cables.damping_ratio)
         p[k.P_CPM] = enc.counts_per_m
         p[k.P_LAM0] = lam
         p[k.P_KP] = g.kp_nm_per_m
