@@ -58,6 +58,20 @@ OPERATOR_PACKET_S = 0.01
 EVENT_KINDS = ("button", "frame", "input", "wrench", "fault", "clear-fault")
 
 
+class TimelineError(RobocraneError):
+    """A timeline event the simulator refuses.
+
+    Attributes:
+        index: the event's position in the timeline as given (0-based).
+        problem: what is wrong with it.
+    """
+
+    def __init__(self, index: int, problem: str) -> None:
+        self.index = index
+        self.problem = problem
+        super().__init__(f"timeline[{index}]: {problem}")
+
+
 @dataclass
 class StatusTrace:
     """Per-cycle controller status as arrays; ``trace.status[i]`` gives one cycle as a dict."""
@@ -146,50 +160,68 @@ def _parse_timeline(timeline: Iterable[Sequence[Any]], tools: Sequence[str],
                     duration_s: float) -> list[tuple[float, str, Any]]:
     events = []
     for k, ev in enumerate(timeline):
-        where = f"timeline[{k}]"
-        if not isinstance(ev, list | tuple) or len(ev) != 3:
-            raise RobocraneError(f"{where}: an event is (t_s, kind, value), got {ev!r}")
-        t, kind, value = ev
-        if isinstance(t, bool) or not isinstance(t, int | float) or not math.isfinite(t) or t < 0:
-            raise RobocraneError(f"{where}: time must be a finite number >= 0, got {t!r}")
-        if kind not in EVENT_KINDS:
-            raise RobocraneError(f"{where}: unknown kind {kind!r} "
-                                 f"(one of {', '.join(EVENT_KINDS)})")
-        if kind == "button":
-            if isinstance(value, bool) or not isinstance(value, int | str):
-                raise RobocraneError(f"{where}: a button is a command name or a number")
-            if isinstance(value, str) and not valid_command(value):
-                raise RobocraneError(f"{where}: unknown command {value!r}")
-            if isinstance(value, int) and not 1 <= value <= 32:
-                raise RobocraneError(f"{where}: button numbers are 1..32, got {value}")
-        elif kind == "frame":
-            name = str(value)
-            base = name.split(":", 1)[0]
-            if not valid_command(f"frame:{name}"):
-                raise RobocraneError(f"{where}: unknown frame {value!r}")
-            if base in ("tool", "base-aligned"):
-                tool = name.split(":", 1)[1] if ":" in name else (tools[0] if tools else "")
-                if tool not in tools:
-                    raise RobocraneError(f"{where}: the model has no tool {tool!r} "
-                                         f"(tools: {', '.join(tools) or 'none'})")
-                value = f"{base}:{tool}"
-        elif kind == "input":
-            if value is not None:
-                a = np.asarray(value, dtype=np.float64)
-                if a.shape != (6,) or not np.all(np.isfinite(a)) or np.abs(a).max() > 1.0:
-                    raise RobocraneError(f"{where}: input must be 6 finite numbers in [-1, 1]")
-                value = a
-        elif kind == "wrench":
-            a = np.asarray(value, dtype=np.float64)
-            if a.shape != (6,) or not np.all(np.isfinite(a)):
-                raise RobocraneError(f"{where}: wrench must be 6 finite numbers (f, m)")
-            value = a
-        elif not isinstance(value, list | tuple) or len(value) not in (2, 3):
-            raise RobocraneError(f"{where}: {kind} is (kind, index[, counts])")
-        events.append((float(t), str(kind), value))
+        events.append(_parse_event(k, ev, tools))
     events.sort(key=lambda e: e[0])
     del duration_s
     return events
+
+
+def _vector6(k: int, value: Any, what: str) -> FloatArray:
+    try:
+        a = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError):
+        raise TimelineError(k, f"{what} must be 6 finite numbers, got {value!r}") from None
+    if a.shape != (6,) or not np.all(np.isfinite(a)):
+        raise TimelineError(k, f"{what} must be 6 finite numbers, got {value!r}")
+    return a
+
+
+def _parse_event(k: int, ev: Any, tools: Sequence[str]) -> tuple[float, str, Any]:
+    """One timeline event, checked (:class:`TimelineError` names its index)."""
+    if not isinstance(ev, list | tuple) or len(ev) != 3:
+        raise TimelineError(k, f"an event is (t_s, kind, value), got {ev!r}")
+    t, kind, value = ev
+    if isinstance(t, bool) or not isinstance(t, int | float) or not math.isfinite(t) or t < 0:
+        raise TimelineError(k, f"time must be a finite number >= 0, got {t!r}")
+    if kind not in EVENT_KINDS:
+        raise TimelineError(k, f"unknown kind {kind!r} (one of {', '.join(EVENT_KINDS)})")
+    if kind == "button":
+        if isinstance(value, bool) or not isinstance(value, int | str):
+            raise TimelineError(k, "a button is a command name or a number")
+        if isinstance(value, str) and not valid_command(value):
+            raise TimelineError(k, f"unknown command {value!r}")
+        if isinstance(value, int) and not 1 <= value <= 32:
+            raise TimelineError(k, f"button numbers are 1..32, got {value}")
+    elif kind == "frame":
+        name = str(value)
+        base = name.split(":", 1)[0]
+        if not valid_command(f"frame:{name}"):
+            raise TimelineError(k, f"unknown frame {value!r}")
+        if base in ("tool", "base-aligned"):
+            tool = name.split(":", 1)[1] if ":" in name else (tools[0] if tools else "")
+            if tool not in tools:
+                raise TimelineError(k, f"the model has no tool {tool!r} "
+                                    f"(tools: {', '.join(tools) or 'none'})")
+            value = f"{base}:{tool}"
+    elif kind == "input":
+        if value is not None:
+            value = _vector6(k, value, "input")
+            if np.abs(value).max() > 1.0:
+                raise TimelineError(k, "input must be 6 finite numbers in [-1, 1]")
+    elif kind == "wrench":
+        value = _vector6(k, value, "wrench (f, m)")
+    else:  # fault, clear-fault
+        if not isinstance(value, list | tuple) or len(value) not in (2, 3) or any(
+                isinstance(x, bool) or not isinstance(x, int) for x in value[1:]):
+            raise TimelineError(k, f"{kind} is (kind, index[, counts]), got {value!r}")
+        from robocrane.sim.faults import Fault
+
+        try:  # (clearing needs no counts)
+            Fault(value[0], value[1], (value[2] if len(value) > 2 else 0) if kind == "fault"
+                  else 1)
+        except RobocraneError as exc:
+            raise TimelineError(k, str(exc)) from None
+    return float(t), str(kind), value
 
 
 def simulate(
