@@ -170,33 +170,121 @@ def _run(ctl: Controller, clock: Any, seconds: float, twist: FloatArray | None) 
         clock.sleep_until(clock.now() + ctl.dt)
 
 
-def write_calibration(profile_path: str | Path, result: FrictionResult, note: str = "") -> None:
-    """Write (or replace) the ``[calibration]`` table of a hardware-profile file.
+@dataclass(frozen=True)
+class WrittenCalibration:
+    """Where :func:`write_calibration` wrote: the profile, and the previous version kept
+    (``NAME.toml.bak``), if there was one."""
 
-    The rest of the file is kept as it is; the new table is validated by
-    loading the profile again.
+    path: Path
+    backup: Path | None
+
+
+def _shipped(path: Path) -> bool:
+    from robocrane.resources import shipped_dir
+
+    try:
+        path.resolve().relative_to(shipped_dir("hw").resolve())
+    except ValueError:
+        return False
+    return True
+
+
+def calibration_target(profile_path: str | Path, out: str | Path | None, note: str = "") -> Path:
+    """Where a calibration of ``profile_path`` may be written, checked before the
+    experiment: ``out`` (the profile itself when None), never a shipped profile, a regular
+    file or a new one in a directory that exists; ``note`` must be one line.
+
+    Raises:
+        RobocraneError: the target is refused (the message says what to give instead).
     """
-    from robocrane.hwprofile import load_hw_profile
+    from robocrane.hwprofile import note_problem
 
-    p = Path(profile_path)
-    text = p.read_text()
-    fmt = lambda a: "[" + ", ".join(f"{x:.6g}" for x in a) + "]"  # noqa: E731
-    table = (
-        "[calibration]\n"
-        "# identified by the automatic friction experiment (robocrane.apps.identification)\n"
-        f"coulomb_nm = {fmt(result.coulomb_nm)}\n"
-        f"viscous_nm_s = {fmt(result.viscous_nm_s)}\n"
-        f'note = "{note or "friction experiment"}"\n'
-    )
-    pattern = re.compile(r"^\[calibration\]\n(?:(?!^\[).*\n?)*", re.MULTILINE)
-    if pattern.search(text):
-        text = pattern.sub(table + "\n", text, count=1)
-    else:
-        text = text.rstrip("\n") + "\n\n" + table
-    if not all(math.isfinite(x) for x in (*result.coulomb_nm, *result.viscous_nm_s)):
-        raise RobocraneError("refusing to write a non-finite friction calibration")
-    p.write_text(text)
-    load_hw_profile(p)  # validate what was written
+    problem = note_problem(note)
+    if problem is not None:
+        raise RobocraneError(f"--note: {problem}")
+    target = Path(profile_path if out is None else out)
+    if _shipped(target):
+        raise RobocraneError(
+            f"{target}: is a shipped profile, never rewritten; write the calibrated copy "
+            "to a file of yours (robocrane friction --write --out my-crane.toml)")
+    if target.exists() and not target.is_file():
+        raise RobocraneError(f"{target}: exists and is not a regular file")
+    if not target.parent.is_dir():
+        raise RobocraneError(f"{target.parent}: the directory for the profile does not exist")
+    return target
+
+
+def calibration_text(text: str, calibration: dict[str, Any]) -> str:
+    """``text`` (a profile) with its ``[calibration]`` table replaced by ``calibration``.
+
+    The table is written by a TOML writer (``tomli_w``: a note with quotes, newlines or
+    brackets stays a string), the rest of the file is kept with its comments when that
+    provably gives the same document — the result is parsed back and must equal the
+    original with only ``calibration`` replaced — and the whole profile is re-serialised
+    (comments lost, content exact) otherwise.
+    """
+    import tomllib
+
+    import tomli_w
+
+    data = tomllib.loads(text)
+    expected = dict(data)
+    expected.pop("calibration", None)
+    expected["calibration"] = calibration
+    table = ("# identified by the automatic friction experiment (robocrane.apps.identification)\n"
+             + tomli_w.dumps({"calibration": calibration}))
+    pattern = re.compile(r"^\[calibration\][ \t]*(#[^\n]*)?\n(?:(?!^\[).*\n?)*", re.MULTILINE)
+    kept = pattern.sub("", text, count=1).rstrip("\n")
+    spliced = (kept + "\n\n" if kept else "") + table
+    try:
+        if tomllib.loads(spliced) == expected:
+            return spliced
+    except tomllib.TOMLDecodeError:
+        pass
+    return tomli_w.dumps(expected)
+
+
+def write_calibration(profile_path: str | Path, result: FrictionResult, note: str = "", *,
+                      out: str | Path | None = None) -> WrittenCalibration:
+    """Write the profile at ``profile_path`` with its ``[calibration]`` table replaced by
+    ``result`` to ``out`` (default: the profile itself), safely:
+
+    * the table is written by a TOML writer, never by string formatting
+      (:func:`calibration_text`), so no note can corrupt the file or add tables;
+    * the new profile is validated (:func:`robocrane.hwprofile.load_hw_profile_data`)
+      *before* anything is replaced;
+    * it is written to a temporary file and renamed into place (:mod:`robocrane._io`),
+      so an interrupt leaves the previous version whole;
+    * an existing target is kept as ``NAME.toml.bak`` first;
+    * a shipped profile (``hw/sim.toml``) is never the target (:func:`calibration_target`).
+
+    Raises:
+        RobocraneError: a non-finite fit, a refused target or note, or a profile that
+            would not validate (nothing is written then).
+    """
+    from robocrane import _io
+    from robocrane.config import read_file_bytes
+    from robocrane.hwprofile import HardwareProfileError, load_hw_profile_data
+
+    src = Path(profile_path)
+    target = calibration_target(src, out, note)
+    values = (*result.coulomb_nm, *result.viscous_nm_s)
+    if not all(math.isfinite(float(x)) and float(x) >= 0.0 for x in values):
+        raise RobocraneError("refusing to write a non-finite or negative friction calibration")
+    calibration = {"coulomb_nm": [float(x) for x in result.coulomb_nm],
+                   "viscous_nm_s": [float(x) for x in result.viscous_nm_s],
+                   "note": note or "friction experiment"}
+    text = read_file_bytes(src, HardwareProfileError).decode("utf-8")
+    new = calibration_text(text, calibration)
+    import tomllib
+
+    load_hw_profile_data(tomllib.loads(new), str(target))  # validated before it replaces
+    backup = None
+    if target.exists():
+        backup = target.with_name(target.name + ".bak")
+        _io.write_bytes(backup, target.read_bytes())
+    _io.write_text(target, new)
+    return WrittenCalibration(target, backup)
 
 
 def fit_friction(omega: FloatArray, torque: FloatArray,
