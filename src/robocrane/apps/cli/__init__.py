@@ -1,8 +1,14 @@
 """The ``robocrane`` command line.
 
 Every verb that computes something takes ``--json`` and prints one JSON
-object. User errors (a bad file, field or value) exit with status 2 and one
-line naming the file, the field and the problem — never a traceback.
+object. User errors (a bad file, field or value; a bad argument; an output that
+cannot be written; a special or oversized input file; a payload over the rating; a
+pose outside the workspace; a result that is not finite) exit with status 2 and one
+line naming the file, the field and the problem — never a traceback; with
+``--json`` that line is a JSON object on stdout, ``{"error": "...", "exit": 2}``.
+Arguments and outputs are checked before anything is computed
+(:mod:`robocrane.apps.cli.checks`). ``robocrane --allow-path DIR`` lets files name
+paths under DIR (:mod:`robocrane.paths`).
 
 The verbs of each area live in a module of this package (:data:`EXTENSIONS`), each
 with a ``register(subparsers)`` function that adds its parsers and sets
@@ -13,16 +19,19 @@ status).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import json
-import math
 import sys
-from collections.abc import Callable, Sequence
-from typing import Any
+import warnings
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any, NoReturn
 
 import numpy as np
 
+from robocrane.apps.cli import checks
 from robocrane.errors import RobocraneError
+from robocrane.plausible import BODY, POSE, WRENCH, Range
 
 EXIT_OK = 0
 EXIT_FAILURE = 1
@@ -39,20 +48,29 @@ EXTENSIONS: tuple[str, ...] = (
 )
 
 
-class UsageError(RobocraneError):
+class UsageError(checks.ArgumentError):
     """Bad command-line input (reported on one line, exit status 2)."""
 
 
+class _ParseError(Exception):
+    """argparse's complaint, reported by :func:`main` like every other user error."""
+
+    def __init__(self, prog: str, message: str) -> None:
+        self.prog = prog
+        super().__init__(message)
+
+
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> Any:  # one line, status 2, as for other user errors
-        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+    def error(self, message: str) -> NoReturn:  # one line, status 2, as other user errors
+        raise _ParseError(self.prog, message)
+
+
+LENGTH = Range(0.0, 2000.0, "m", lo_open=True)
+"""A cable length given on the command line [m]."""
 
 
 def _finite(values: Sequence[float], what: str) -> list[float]:
-    out = [float(v) for v in values]
-    if not all(math.isfinite(v) for v in out):
-        raise UsageError(f"{what}: every value must be finite")
-    return out
+    return checks.numbers(values, what)
 
 
 def _emit(args: argparse.Namespace, data: dict[str, Any], text: str) -> None:
@@ -60,6 +78,14 @@ def _emit(args: argparse.Namespace, data: dict[str, Any], text: str) -> None:
         print(json.dumps(data, allow_nan=False, default=_json_default))
     else:
         print(text)
+
+
+def _all_finite(values: Any, what: str) -> None:
+    """Refuse a result that is not finite (an overflow is never reported as an answer)."""
+    a = np.asarray(values, dtype=np.float64)
+    if not np.all(np.isfinite(a)):
+        raise UsageError(f"{what} is not finite ({a.tolist()}): the input is beyond what "
+                         "the computation can represent")
 
 
 def _json_default(o: Any) -> Any:
@@ -82,6 +108,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
     m = load_model(resolve_model_path(args.model))
     lengths = m.cable_lengths(m.home)
     cond = float(np.linalg.cond(m.structure_matrix(m.home)))
+    _all_finite([*lengths, cond], "the home pose's lengths and condition")
     data: dict[str, Any] = {
         "file": str(args.model),
         "name": getattr(m, "name", ""),
@@ -99,6 +126,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
     if isinstance(m, Crane):
         rep = m.feasibility(m.home, payload_mass=None)
         full = m.feasibility(m.home, m.payload.max_mass_kg, m.payload.com_m)
+        _all_finite([*rep.tensions, *full.tensions], "the home tensions")
         data.update(
             platform_mass_kg=m.platform.mass_kg,
             payload_max_kg=m.payload.max_mass_kg,
@@ -146,10 +174,21 @@ def _xyzrpy(pose: Any) -> list[float]:
     return [float(v) for v in xyzrpy_from_pose(pose)]
 
 
-def _pose_arg(values: Sequence[float]) -> Any:
+def _pose_arg(values: Sequence[float], what: str = "--pose") -> Any:
     from robocrane.poses import pose_from_xyzrpy
 
-    return pose_from_xyzrpy(*_finite(values, "--pose"))
+    return pose_from_xyzrpy(*checks.numbers(values, what, POSE))
+
+
+def _workspace(mech: Any, pose: Any, args: argparse.Namespace, what: str = "--pose") -> None:
+    """Refuse a pose outside the crane's workspace side unless ``--any-pose``."""
+    from robocrane.workspace import pose_problem
+
+    if getattr(args, "any_pose", False):
+        return
+    problem = pose_problem(mech, pose)
+    if problem is not None:
+        raise UsageError(f"{what}: {problem} (pass --any-pose to compute it anyway)")
 
 
 def _cmd_ik(args: argparse.Namespace) -> int:
@@ -157,7 +196,10 @@ def _cmd_ik(args: argparse.Namespace) -> int:
 
     m = load_model(resolve_model_path(args.model))
     pose = _pose_arg(args.pose)
-    lengths = m.cable_lengths(pose)
+    _workspace(m, pose, args)
+    with np.errstate(all="ignore"):
+        lengths = m.cable_lengths(pose)
+    _all_finite(lengths, "the cable lengths")
     data = {"pose_xyzrpy": list(args.pose), "lengths_m": lengths.tolist()}
     text = "\n".join(f"cable {i + 1}: {L:.6f} m" for i, L in enumerate(lengths))
     _emit(args, data, text)
@@ -168,9 +210,18 @@ def _cmd_fk(args: argparse.Namespace) -> int:
     from robocrane.model import load_model, resolve_model_path
 
     m = load_model(resolve_model_path(args.model))
-    lengths = np.array(_finite(args.lengths, "--lengths"))
-    guess = None if args.guess is None else _pose_arg(args.guess)
+    lengths = np.array(checks.numbers(args.lengths, "--lengths", LENGTH))
+    guess = None if args.guess is None else _pose_arg(args.guess, "--guess")
     res = m.forward_kinematics(lengths, guess)  # ForwardKinematicsError -> one line, status 2
+    _all_finite(res.pose, "the pose found")
+    if not args.any_pose:
+        from robocrane.workspace import pose_problem
+
+        problem = pose_problem(m, res.pose)
+        if problem is not None:
+            raise UsageError(f"--lengths: the pose they fit is outside the workspace side "
+                             f"({problem}); give a --guess below the exit plane, or pass "
+                             "--any-pose to accept it")
     xyz = _xyzrpy(res.pose)
     data = {"converged": True, "pose_xyzrpy": xyz, "pose": res.pose.tolist(),
             "iterations": res.iterations, "residual_m": res.residual}
@@ -187,12 +238,12 @@ def _cmd_tensions(args: argparse.Namespace) -> int:
 
     crane = load_crane(args.model)
     pose = _pose_arg(args.pose)
-    payload = None if args.payload is None else _finite([args.payload], "--payload")[0]
-    if payload is not None and payload < 0:
-        raise UsageError("--payload: must not be negative")
-    com = _finite(args.payload_com, "--payload-com")
-    wrench = None if args.wrench is None else _finite(args.wrench, "--wrench")
+    _workspace(crane, pose, args)
+    payload = checks.payload(crane, args.payload)
+    com = checks.numbers(args.payload_com, "--payload-com", BODY)
+    wrench = None if args.wrench is None else checks.numbers(args.wrench, "--wrench", WRENCH)
     rep = crane.feasibility(pose, 0.0 if payload is None else payload, com, wrench)
+    _all_finite(rep.tensions, "the tensions")
     data = rep.as_dict()
     data["payload_kg"] = 0.0 if payload is None else payload
     lines = [f"cable {i + 1}: {t:10.1f} N   margin {mg:9.1f} N   below plane {d:.3f} m"
@@ -211,6 +262,9 @@ def _cmd_tensions(args: argparse.Namespace) -> int:
 def _cmd_demo(args: argparse.Namespace) -> int:
     from robocrane.apps.demo import run_demo
 
+    checks.output_dir(args.out)  # (before the run, not after it)
+    if args.record is not None:
+        checks.output_file(args.record, "--record")
     return run_demo(args.model, args.out, json_output=args.json, kind=args.kind,
                     record=args.record, force=args.force)
 
@@ -225,6 +279,9 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="robocrane", description=__doc__.split("\n")[0] if __doc__ else None)
     p.add_argument("--version", action="version", version=_version())
+    p.add_argument("--allow-path", action="append", default=[], metavar="DIR",
+                   help="let model, scenario, study and profile files name paths under DIR "
+                        "(repeatable; see robocrane.paths)")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     def verb(name: str, func: Callable[[argparse.Namespace], int], help_: str) -> Any:
@@ -233,13 +290,21 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--json", action="store_true", help="print one JSON object")
         return sp
 
+    def exact(sp: Any) -> None:  # a computation whose overflow is an error, not a warning
+        sp.set_defaults(strict_numerics=True)
+
     sp = verb("check", _cmd_check, "validate a model file and summarise it")
     sp.add_argument("model", help="model file (or shipped name, e.g. nist-large)")
+    exact(sp)
 
+    any_pose = ("compute even for a pose outside the workspace side (above or in the exit "
+                "plane, upside down)")
     sp = verb("ik", _cmd_ik, "inverse kinematics: cable lengths at a pose")
     sp.add_argument("model")
     sp.add_argument("--pose", nargs=6, type=float, required=True,
                     metavar=("X", "Y", "Z", "RX", "RY", "RZ"), help="[m, rad]")
+    sp.add_argument("--any-pose", action="store_true", help=any_pose)
+    exact(sp)
 
     sp = verb("fk", _cmd_fk, "forward kinematics: pose from six cable lengths")
     sp.add_argument("model")
@@ -247,6 +312,10 @@ def build_parser() -> argparse.ArgumentParser:
                     metavar=("L1", "L2", "L3", "L4", "L5", "L6"), help="[m]")
     sp.add_argument("--guess", nargs=6, type=float, default=None,
                     metavar=("X", "Y", "Z", "RX", "RY", "RZ"), help="warm start [m, rad]")
+    sp.add_argument("--any-pose", action="store_true",
+                    help="accept a pose found outside the workspace side (the mirror image "
+                         "above the exit plane)")
+    exact(sp)
 
     sp = verb("tensions", _cmd_tensions, "cable tensions and feasibility at a pose")
     sp.add_argument("model")
@@ -259,6 +328,8 @@ def build_parser() -> argparse.ArgumentParser:
                     metavar=("FX", "FY", "FZ", "MX", "MY", "MZ"),
                     help="extra wrench on the platform about its origin, base frame [N, N·m]")
     sp.add_argument("--strict", action="store_true", help="exit 1 when the pose is infeasible")
+    sp.add_argument("--any-pose", action="store_true", help=any_pose)
+    exact(sp)
 
     sp = verb("demo", _cmd_demo, "run the demonstration job on a crane model")
     sp.add_argument("--model", default="nist-large")
@@ -292,21 +363,75 @@ def _version() -> str:
     return f"robocrane {__version__}"
 
 
+def _command(args: argparse.Namespace) -> str:
+    """The verb as typed: ``study evaluate``, ``log info``, ``check``."""
+    subs = [getattr(args, k) for k in ("study_command", "log_command", "scenario_command",
+                                       "cache_command", "devices_verb")
+            if isinstance(getattr(args, k, None), str)]
+    return " ".join([args.command, *subs])
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def _fail(command: str, message: str, json_output: bool) -> int:
+    """Report a user error: one line on stderr, or one JSON object on stdout."""
+    message = _one_line(message)
+    if json_output:
+        print(json.dumps({"error": message, "exit": EXIT_USAGE, "command": command}))
+    else:
+        print(f"robocrane {command}: {message}" if command else f"robocrane: {message}",
+              file=sys.stderr)
+    return EXIT_USAGE
+
+
+@contextlib.contextmanager
+def _numerics(args: argparse.Namespace) -> Iterator[None]:
+    """For the verbs that only compute (``check``, ``ik``, ``fk``, ``tensions``, ``study
+    evaluate``): a floating-point overflow or invalid operation is an error of the input,
+    reported on one line, never a numpy warning printed before an answer."""
+    if not getattr(args, "strict_numerics", False):
+        yield
+        return
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        yield
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run a verb; ``argv`` None means the process's own arguments, i.e. ``main`` runs as
     the ``robocrane`` command, which then also says when it first compiles kernels
-    (:mod:`robocrane.apps.compile_notice`; not when called with arguments from Python)."""
+    (:mod:`robocrane.apps.compile_notice`; not when called with arguments from Python).
+
+    Every user error ends here: exit status 2 and one line (:func:`_fail`)."""
+    raw = list(sys.argv[1:] if argv is None else argv)
+    json_output = "--json" in raw
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(raw)
+    except _ParseError as exc:
+        prog = exc.prog.removeprefix("robocrane").strip()
+        return _fail(prog, f"error: {exc}", json_output)
+    json_output = bool(getattr(args, "json", False)) or json_output
     if argv is None:
         from robocrane.apps.compile_notice import announce_first_compile
 
         announce_first_compile()
     try:
-        return int(args.func(args))
+        if args.allow_path:
+            from robocrane.paths import allow
+
+            allow(args.allow_path)
+        with _numerics(args):
+            return int(args.func(args))
     except RobocraneError as exc:
-        print(f"robocrane {args.command}: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        return _fail(_command(args), str(exc), json_output)
+    except RuntimeWarning as exc:
+        return _fail(_command(args), f"the computation overflowed ({exc}); the input is "
+                     "beyond what it can represent", json_output)
+    except OSError as exc:  # a write the checks could not foresee (disk full, a lost mount)
+        where = f"{exc.filename}: " if exc.filename else ""
+        return _fail(_command(args), f"{where}{exc.strerror or exc}", json_output)
     except KeyboardInterrupt:
         return 130
-

@@ -1,4 +1,9 @@
-"""Command-line verbs of the controller: ``simulate``, ``servo`` and ``friction``."""
+"""Command-line verbs of the controller: ``simulate``, ``servo`` and ``friction``.
+
+``friction --write`` writes the identified calibration into a copy of the profile the
+user names with ``--out FILE`` (never into a shipped profile; an existing FILE is kept
+as ``FILE.bak``): :func:`robocrane.apps.identification.write_calibration`.
+"""
 
 from __future__ import annotations
 
@@ -8,6 +13,35 @@ import time
 from pathlib import Path
 from typing import Any
 
+from robocrane.apps.cli import checks
+from robocrane.errors import RobocraneError
+from robocrane.plausible import Range
+
+
+def _solver(value: str) -> str:
+    """``--solver``: a shipped profile name, or a profile file where files may be named
+    (here: under the current directory, the shipped data or an allowed root)."""
+    from robocrane.paths import is_shipped_name, resolve_named
+    from robocrane.resources import shipped_file
+
+    if is_shipped_name(value) and shipped_file("solvers", value) is not None \
+            and not Path(value).exists():
+        return value
+    try:
+        return str(resolve_named(value, Path.cwd(), "solvers"))
+    except RobocraneError as exc:
+        raise checks.ArgumentError(f"--solver: {exc}") from None
+
+
+def _controller_args(args: argparse.Namespace) -> tuple[Any, str]:
+    """Check ``--payload`` against the model's rating and ``--solver``'s path before any
+    device is opened; returns ``(crane, solver)``."""
+    from robocrane.model import load_crane
+
+    crane = load_crane(args.model)
+    checks.payload(crane, args.payload)
+    return crane, _solver(args.solver)
+
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from robocrane import _io
@@ -16,8 +50,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario)
     out = Path(args.out) if args.out else None
     if out is not None:  # (refused before the run, not after)
+        checks.output_dir(out)
         _io.claim_all([out / "trace.npz", out / "summary.json"], args.force)
     if args.record is not None:
+        checks.output_file(args.record, "--record")
         _io.claim(args.record, "overwrite" if args.force else "error")
     tr, summary, failed = run_scenario(sc, update_golden=args.update_golden, record=args.record,
                                        record_force=args.force)
@@ -60,14 +96,18 @@ def _cmd_servo(args: argparse.Namespace) -> int:
     from robocrane import _io
     from robocrane.apps.servo import open_controller, run_servo
 
+    checks.duration(args.duration)
+    checks.number(args.print_every, "--print-every", Range(0.0, 3600.0, "s", lo_open=True))
+    _crane, solver = _controller_args(args)
     path = None
     if not args.no_record:
         from robocrane.apps.log import session_dir
 
         path = Path(args.record) if args.record else _io.dated_path(session_dir() /
                                                                     "servo.mcap")
+        checks.output_file(path, "--record")
         _io.claim(path, "overwrite" if args.force else "error")
-    crane, profile, ctl = open_controller(args.model, args.hw, args.payload, args.solver)
+    crane, profile, ctl = open_controller(args.model, args.hw, args.payload, solver)
     rec = None
     run_ctl: Any = ctl
     if path is not None:
@@ -76,7 +116,7 @@ def _cmd_servo(args: argparse.Namespace) -> int:
 
         meta = session_metadata(kind="servo", crane=crane, profile=profile,
                                 settings=ctl.settings, payload_mass=args.payload,
-                                payload_com=(0.0, 0.0, 0.0), solver=args.solver,
+                                payload_com=(0.0, 0.0, 0.0), solver=solver,
                                 duration_s=args.duration)
         rec = SessionRecorder(path, ctl, kind="servo", metadata=meta, force=args.force)
         run_ctl = RecordedController(ctl, rec, source="servo")
@@ -93,27 +133,48 @@ def _cmd_servo(args: argparse.Namespace) -> int:
 
 
 def _cmd_friction(args: argparse.Namespace) -> int:
-    from robocrane.apps.identification import run_friction_experiment, write_calibration
+    from robocrane.apps.identification import (
+        calibration_target,
+        run_friction_experiment,
+        write_calibration,
+    )
     from robocrane.apps.servo import freeze_heap, open_controller
+    from robocrane.hwprofile import load_hw_profile
 
-    _crane, profile, ctl = open_controller(args.model, args.hw, args.payload, args.solver)
+    note = args.note or "friction experiment"
+    _crane, solver = _controller_args(args)
+    target = None
+    if args.write:  # (refused before the experiment, not after it)
+        if args.out is None:
+            raise checks.ArgumentError(
+                "--write needs --out FILE: the calibrated profile is written to a file you "
+                "name (a copy of --hw's; shipped profiles are never rewritten)")
+        target = calibration_target(load_hw_profile(args.hw).source, args.out, note)
+        checks.output_file(target, "--out")
+    elif args.out is not None:
+        raise checks.ArgumentError("--out: give --write too (--out names where --write "
+                                   "writes the calibrated profile)")
+    _crane, profile, ctl = open_controller(args.model, args.hw, args.payload, solver)
     ctl.start()
     freeze_heap()
     t0 = time.perf_counter()
     res = run_friction_experiment(ctl)
     data = res.as_dict()
     data["wall_s"] = time.perf_counter() - t0
-    if args.write:
-        write_calibration(profile.source, res, args.note)
-        data["written_to"] = profile.source
+    if target is not None:
+        written = write_calibration(profile.source, res, note, out=target)
+        data["written_to"] = str(written.path)
+        data["backup"] = None if written.backup is None else str(written.backup)
     if args.json:
         print(json.dumps(data))
     else:
         for i in range(6):
             print(f"winch {i + 1}: Coulomb {res.coulomb_nm[i]:.4f} N·m, viscous "
                   f"{res.viscous_nm_s[i]:.5f} N·m·s (rms {res.rms_nm[i]:.4f} N·m)")
-        if args.write:
-            print(f"calibration written to {profile.source}")
+        if target is not None:
+            print(f"calibration written to {data['written_to']}"
+                  + (f" (the previous version kept as {data['backup']})"
+                     if data["backup"] else ""))
     return 0
 
 
@@ -142,7 +203,9 @@ def register(sub: Any) -> None:
         sp.add_argument("--hw", default="sim", help="hardware profile (hw/NAME.toml or a path)")
         sp.add_argument("--model", default="nist-large")
         sp.add_argument("--payload", type=float, default=0.0, metavar="KG")
-        sp.add_argument("--solver", default=DEFAULT_SOLVER)
+        sp.add_argument("--solver", default=DEFAULT_SOLVER,
+                        help="QP solver profile: a shipped name, or a file under the current "
+                             "directory (or an --allow-path root)")
         sp.add_argument("--json", action="store_true")
         sp.set_defaults(func=func)
         if name == "servo":
@@ -161,8 +224,14 @@ def register(sub: Any) -> None:
                             help="replace an existing --record file")
         else:
             sp.add_argument("--write", action="store_true",
-                            help="write the result into the profile's [calibration]")
-            sp.add_argument("--note", default="", help="note stored with the calibration")
+                            help="write the profile with the identified [calibration] to "
+                                 "--out FILE")
+            sp.add_argument("--out", default=None, metavar="FILE",
+                            help="where --write writes the calibrated profile (a copy of "
+                                 "--hw's; an existing FILE is kept as FILE.bak; never a "
+                                 "shipped profile)")
+            sp.add_argument("--note", default="", help="note stored with the calibration "
+                                                       "(one line)")
 
 
 __all__ = ["register"]

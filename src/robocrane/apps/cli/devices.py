@@ -2,9 +2,10 @@
 
 * ``robocrane devices spaceball-emulator``: a Spaceball on a pseudo-terminal
   (:mod:`robocrane.devices.spaceball_emulator`); by default its port is
-  ``/tmp/robocrane-spaceball/spaceball``, the port ``hw/sim-spaceball.toml``
-  names, so ``robocrane servo --hw sim-spaceball`` in another terminal drives
-  the simulated crane from it (``--demo`` pushes the ball to and fro along X).
+  ``spaceball`` in the private per-user runtime directory (:mod:`robocrane.runtime`),
+  the port ``hw/sim-spaceball.toml`` names as ``@runtime/spaceball``, so
+  ``robocrane servo --hw sim-spaceball`` in another terminal drives the simulated
+  crane from it (``--demo`` pushes the ball to and fro along X).
 * ``robocrane devices spaceball-monitor --port PORT``: open a Spaceball (a real
   one or the emulator), report the detected model and print the operator input
   (axes, buttons, stale flag, throttle) ten times a second.
@@ -24,7 +25,10 @@ import sys
 import time
 from typing import Any
 
-__all__ = ["register"]
+from robocrane.apps.cli import checks
+from robocrane.plausible import Range
+
+__all__ = ["register", "serial_port"]
 
 
 def register(subparsers: Any) -> None:
@@ -47,7 +51,8 @@ def register(subparsers: Any) -> None:
                         description="Open a Spaceball, initialise it and print the "
                         "operator input ten times a second.")
     sp.add_argument("--port", default=f"{spaceball_emulator.DEFAULT_LINK_DIR}/spaceball",
-                    help="serial port or pyserial URL (default: the emulator's)")
+                    help="serial port or pyserial URL (default: the emulator's, "
+                         "@runtime/spaceball in the private runtime directory)")
     sp.add_argument("--duration", type=float, default=None, metavar="S",
                     help="stop after this long (default: until Ctrl-C)")
     sp.add_argument("--json", action="store_true", help="one JSON object per line")
@@ -62,22 +67,67 @@ def register(subparsers: Any) -> None:
 def _cmd_spaceball_emulator(args: argparse.Namespace) -> int:
     from robocrane.devices.spaceball_emulator import run
 
+    checks.duration(args.duration)
+    checks.number(args.boot_delay, "--boot-delay", Range(0.0, 60.0, "s"))
     return run(args)
 
 
 def _cmd_drive_emulator(args: argparse.Namespace) -> int:
     from robocrane.devices.drive_emulator import parse_nodes, run
 
+    checks.duration(args.duration)
     return run(parse_nodes(args.nodes), args.interface, args.channel, args.bitrate,
                args.duration, analog_node=args.analog_node)
+
+
+def serial_port(port: str) -> str:
+    """A port to open: a pyserial URL as it is; ``@runtime/NAME`` in the runtime
+    directory; else a path that must exist and be a character device (a serial line or
+    a pty, possibly through a symbolic link) that is a terminal — the driver would retry
+    a missing one forever and report nothing but "disconnected"."""
+    import os
+    import stat
+
+    from robocrane import runtime
+
+    if "://" in port:
+        return port
+    try:
+        path = runtime.expand(port)
+    except runtime.RuntimeDirError as exc:
+        raise checks.ArgumentError(f"--port {port}: {exc}") from None
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        hint = (" (start robocrane devices spaceball-emulator first)"
+                if runtime.is_symbolic(port) else "")
+        raise checks.ArgumentError(f"--port {path}: no such port{hint}") from None
+    except OSError as exc:
+        raise checks.ArgumentError(f"--port {path}: {exc.strerror or exc}") from None
+    if not stat.S_ISCHR(st.st_mode):
+        raise checks.ArgumentError(f"--port {path}: not a serial port (not a character "
+                                   "device)")
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    except OSError as exc:
+        raise checks.ArgumentError(f"--port {path}: {exc.strerror or exc}") from None
+    try:
+        if not os.isatty(fd):
+            raise checks.ArgumentError(f"--port {path}: not a serial port (not a terminal "
+                                       "device)")
+    finally:
+        os.close(fd)
+    return path
 
 
 def _cmd_spaceball_monitor(args: argparse.Namespace) -> int:
     from robocrane.devices.spaceball import SpaceballDriver
 
+    checks.duration(args.duration)
+    port = serial_port(args.port)
     t0 = time.monotonic()
     t_end = math.inf if args.duration is None else t0 + args.duration
-    driver = SpaceballDriver(args.port)
+    driver = SpaceballDriver(port)
     model: str | None = None
     try:
         while (now := time.monotonic()) < t_end:
@@ -87,7 +137,7 @@ def _cmd_spaceball_monitor(args: argparse.Namespace) -> int:
                 time.sleep(0.005)
             if driver.model != model:
                 model = driver.model
-                print(f"# {args.port}: model {model}, firmware {driver.firmware}",
+                print(f"# {port}: model {model}, firmware {driver.firmware}",
                       file=sys.stderr, flush=True)
             axes = [round(float(a), 4) for a in inp.axes]
             buttons = sorted(inp.buttons)

@@ -15,13 +15,24 @@ import json
 from pathlib import Path
 from typing import Any
 
+from robocrane.apps.cli import checks
 from robocrane.errors import RobocraneError
+from robocrane.plausible import Range
+
+TOLERANCE = Range(0.0, 1e9)
+
+
+def _log_file(path: str) -> str:
+    """A session log to read: a regular file (a FIFO or a device is refused unopened)."""
+    if Path(path).exists() or not Path(path + ".part").exists():
+        checks.input_file(path, "log", limit=None)
+    return path
 
 
 def _cmd_log_info(args: argparse.Namespace) -> int:
     from robocrane.apps.log.tools import info_text, log_info
 
-    d = log_info(args.file)
+    d = log_info(_log_file(args.file))
     print(json.dumps(d) if args.json else info_text(d))
     return 0
 
@@ -31,6 +42,11 @@ def _cmd_log_export(args: argparse.Namespace) -> int:
 
     if (args.csv is None) == (args.npz is None):
         raise RobocraneError("log export: give --csv DIR or --npz FILE")
+    _log_file(args.file)
+    if args.csv is not None:
+        checks.output_dir(args.csv, "--csv")
+    else:
+        checks.output_file(args.npz, "--npz")
     if args.csv is not None:
         files = [str(p) for p in export_csv(args.file, args.csv, force=args.force)]
     else:
@@ -61,6 +77,11 @@ def _parse_set(items: list[str]) -> dict[str, Any]:
 def _cmd_replay(args: argparse.Namespace) -> int:
     from robocrane.apps.replay import Tolerances, replay
 
+    for name in ("pose_tol_m", "rot_tol_rad", "length_tol_m", "tension_tol_n"):
+        checks.number(getattr(args, name), "--" + name.replace("_", "-"), TOLERANCE)
+    _log_file(args.file)
+    if args.record is not None:
+        checks.output_file(args.record, "--record")
     tol = Tolerances(args.pose_tol_m, args.rot_tol_rad, args.length_tol_m, args.tension_tol_n)
     report, _trace = replay(args.file, overrides=_parse_set(args.set or []), tolerances=tol,
                             record=args.record, record_force=args.force)
@@ -83,6 +104,8 @@ def _cmd_replay(args: argparse.Namespace) -> int:
 def _cmd_scenario_test(args: argparse.Namespace) -> int:
     from robocrane.apps.scenario_suite import exit_status, find_scenarios, run_suite, table
 
+    if args.jobs is not None and args.jobs < 1:
+        raise checks.ArgumentError(f"--jobs: must be at least 1, got {args.jobs}")
     paths = find_scenarios(args.dir)
     if not paths:
         raise RobocraneError(f"{args.dir}: no *.scenario.toml files")
@@ -102,9 +125,10 @@ def _cmd_scenario_from_log(args: argparse.Namespace) -> int:
     from robocrane import _io
     from robocrane.apps.scenario_from_log import scenario_from_log
 
-    text = scenario_from_log(args.file)
     out = Path(args.output) if args.output else Path(Path(args.file).name.split(".")[0]
                                                        + ".scenario.toml")
+    checks.output_file(out, "--output")
+    text = scenario_from_log(_log_file(args.file))
     target = _io.claim(out, "overwrite" if args.force else "error")
     _io.write_text(target, text)
     if args.json:

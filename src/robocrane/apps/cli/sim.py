@@ -11,11 +11,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import time
 from typing import Any
 
+from robocrane.apps.cli import checks
 from robocrane.errors import RobocraneError
+from robocrane.plausible import POSE
 
 
 def register(subparsers: Any) -> None:
@@ -41,22 +42,29 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     from robocrane.model import load_crane
     from robocrane.poses import pose_error, pose_from_xyzrpy
     from robocrane.sim.options import SimOptions
-    from robocrane.sim.plant import SimulatedCrane
+    from robocrane.sim.plant import PROFILE, SimParameterError, SimulatedCrane
+    from robocrane.workspace import pose_problem
 
-    if not (math.isfinite(args.duration) and 0.0 < args.duration <= 3600.0):
-        raise RobocraneError("--duration: must be between 0 and 3600 s")
-    if args.payload is not None and not (math.isfinite(args.payload) and args.payload >= 0.0):
-        raise RobocraneError("--payload: must be a finite mass, not negative")
-    if args.pose is not None and not all(math.isfinite(v) for v in args.pose):
-        raise RobocraneError("--pose: every value must be finite")
+    checks.duration(args.duration)
     crane = load_crane(args.model)
+    checks.payload(crane, args.payload)
+    pose = None
+    if args.pose is not None:
+        pose = pose_from_xyzrpy(*checks.numbers(args.pose, "--pose", POSE))
+        problem = pose_problem(crane, pose)
+        if problem is not None:
+            raise checks.ArgumentError(f"--pose: {problem}")
     profile = load_hw_profile(args.profile)
     if profile.drives.backend != "sim":
         raise RobocraneError(f"{profile.source}: drives.backend: the sim verb needs \"sim\" "
                              f"drives, got {profile.drives.backend!r}")
-    pose = None if args.pose is None else pose_from_xyzrpy(*args.pose)
-    sim = SimulatedCrane(crane, payload_mass=args.payload, pose=pose,
-                         options=SimOptions.from_profile(profile))
+    try:
+        sim = SimulatedCrane(crane, payload_mass=args.payload, pose=pose,
+                             options=SimOptions.from_profile(profile))
+    except SimParameterError as exc:
+        if exc.file == PROFILE:  # (the plant does not know the profile's file)
+            raise SimParameterError(profile.source, exc.field, exc.problem) from None
+        raise
     start = sim.pose()
     statics = sim.statics_tensions(start)
     steps = profile.physics_steps_per_period()
@@ -66,6 +74,9 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     for _ in range(periods - 1):
         sim.step(steps)
     wall = time.perf_counter() - t0
+    unstable = sim.instability()
+    if unstable is not None:
+        raise RobocraneError(f"{crane.source} on {profile.source}: {unstable}")
     dp, dr = pose_error(start, sim.pose())
     tens = sim.tensions()
     rel = float(max(abs(a - b) / max(abs(b), 1e-9) for a, b in zip(tens, statics, strict=True)))

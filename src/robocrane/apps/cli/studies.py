@@ -20,12 +20,13 @@ from typing import Any
 
 import numpy as np
 
-from robocrane.errors import RobocraneError
+from robocrane.apps.cli import checks
+from robocrane.plausible import BODY, POSE, array_problem
 
 EXIT_OK = 0
 
 
-class StudyUsageError(RobocraneError):
+class StudyUsageError(checks.ArgumentError):
     """Bad command-line input to ``robocrane study``."""
 
 
@@ -40,7 +41,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     study = load_study(args.study)
     out = Path(args.out) if args.out else Path("out") / study.name
     stem = "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in study.name) or "study"
-    # (refused before the study runs, not after)
+    # (refused before the study runs, not after: a directory that can be written, and
+    # no result replaced without --force)
+    checks.output_dir(out)
     claim_all([out / f"{stem}.npz", out / f"{stem}.json"], args.force)
     engine = make_engine(args.workers, args.dask_local, args.scheduler)
     try:
@@ -79,7 +82,7 @@ def _read_poses(args: argparse.Namespace) -> np.ndarray:
     if args.pose is not None:
         q = np.array(args.pose, dtype=float)
     else:
-        p = Path(args.poses)
+        p = checks.input_file(args.poses, "--poses")
         try:
             q = np.load(p) if p.suffix == ".npy" else np.loadtxt(p, delimiter=",", ndmin=2)
         except (OSError, ValueError) as exc:
@@ -89,37 +92,38 @@ def _read_poses(args: argparse.Namespace) -> np.ndarray:
                                   f"got shape {q.shape}")
     if not np.all(np.isfinite(q)):
         raise StudyUsageError("poses: every value must be finite")
+    problem = array_problem(POSE, q)
+    if problem is not None:
+        raise StudyUsageError(f"poses: {problem}")
     return q
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     from robocrane.model import load_crane
-    from robocrane.studies.evaluate import evaluate
+    from robocrane.studies.evaluate import STATUS_BITS, evaluate
 
     crane = load_crane(args.model)
     q = _read_poses(args)
-    if not math.isfinite(args.payload) or args.payload < 0:
-        raise StudyUsageError("--payload: must be finite and not negative")
-    if not all(math.isfinite(v) for v in args.payload_com):
-        raise StudyUsageError("--payload-com: every value must be finite")
-    r = evaluate(crane, q, args.payload, args.payload_com, exact_condition=True)
+    payload = checks.payload(crane, args.payload)
+    com = checks.numbers(args.payload_com, "--payload-com", BODY)
+    r = evaluate(crane, q, payload, com, exact_condition=True)
     rows: list[dict[str, Any]] = []
     for i in range(len(r)):
         bits = int(r.status[i])
         rows.append({
             "pose_xyzrpy": q[i].tolist(),
-            "feasible": bool(r.feasible[i]),
+            "feasible": bool(r.feasible[i]),  # (never with a non-finite tension)
             "tensions_n": [None if math.isnan(t) else float(t) for t in r.tensions[i]],
             "min_margin_n": float(r.min_margin[i]) if math.isfinite(r.min_margin[i]) else None,
             "limiting_cable": int(r.limiting_cable[i]) + 1,
-            "min_plane_distance_m": float(r.min_plane_distance[i]),
+            "min_plane_distance_m": float(r.min_plane_distance[i])
+            if math.isfinite(r.min_plane_distance[i]) else None,
             "condition": float(r.condition[i]) if r.condition is not None
             and math.isfinite(r.condition[i]) else None,
             "problems": [name for name, bit in
-                         (("slack", 1), ("overloaded", 2), ("too_close", 4), ("singular", 8))
-                         if bits & bit],
+                         STATUS_BITS.items() if bits & bit],
         })
-    data = {"model": str(args.model), "payload_kg": args.payload, "poses": rows,
+    data = {"model": str(args.model), "payload_kg": payload, "poses": rows,
             "feasible": int(r.feasible.sum()), "count": len(r)}
     if args.json:
         print(json.dumps(data, allow_nan=False))
@@ -169,6 +173,7 @@ def register(subparsers: Any) -> None:
     ev.add_argument("--payload-com", nargs=3, type=float, default=(0.0, 0.0, 0.0),
                     metavar=("CX", "CY", "CZ"), help="payload centre of mass in {P} [m]")
     ev.add_argument("--json", action="store_true", help="print one JSON object")
+    ev.set_defaults(strict_numerics=True)
 
 
 if __name__ == "__main__":  # pragma: no cover
