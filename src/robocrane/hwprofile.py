@@ -22,11 +22,12 @@ from typing import Any, Literal, cast
 
 import numpy as np
 
-from robocrane.config import Table, read_toml
+from robocrane.config import Table, as_float, read_toml
 from robocrane.control.modes import DEFAULT_BUTTONS as SEED_BUTTONS
 from robocrane.control.modes import describe_commands, valid_command
 from robocrane.devices.interfaces import N_ANALOG_CHANNELS, N_DRIVES, FloatArray
 from robocrane.errors import ConfigError
+from robocrane.plausible import HW as HW_RANGES
 from robocrane.resources import shipped_dir
 
 DriveBackend = Literal["sim", "canopen"]
@@ -383,7 +384,7 @@ class _Table(Table):
             v = {}
         if not isinstance(v, dict):
             raise self.fail(key, "must be a table")
-        return _Table(v, self.file, self.field(key), self.error)
+        return _Table(v, self.file, self.field(key), self.error, self.ranges)
 
     def finish(self) -> None:
         unknown = sorted(set(self.data) - self._used)
@@ -593,6 +594,9 @@ def _analog(root: _Table) -> AnalogConfig:
         t.number("load_cell_offset_v", 0.0),
         _channels(t, "joystick_channels", N_DRIVES),
     )
+    if abs(cfg.load_cell_offset_v) >= cfg.range_v:
+        raise t.fail("load_cell_offset_v", f"{cfg.load_cell_offset_v:g} V lies outside the "
+                     f"input range ±{cfg.range_v:g} V (range_v)")
     if backend == "canopen":
         cfg = replace(cfg, node_id=t.integer("node_id", minimum=1, maximum=127),
                       volts_per_unit=t.number("volts_per_unit", 10.0 / 32767.0, positive=True))
@@ -618,22 +622,19 @@ def _operator(root: _Table) -> OperatorConfig:
     t = root.table("operator")
     backend = cast(OperatorBackend, _choice(t, "backend", OPERATOR_BACKENDS))
     if backend == "spaceball":
-        cfg = OperatorConfig(backend, port=t.string("port"),
+        cfg = OperatorConfig(backend, port=_port(t, "port"),
                              baudrate=t.integer("baudrate", 9600, minimum=300, maximum=115200),
                              mapping=_mapping(t))
-        if not cfg.port:
-            raise t.fail("port", "must name a serial port (e.g. \"/dev/ttyS0\")")
     elif backend == "spacenavd":
-        cfg = OperatorConfig(backend, socket=t.string("socket", DEFAULT_SPACENAVD_SOCKET),
+        cfg = OperatorConfig(backend, socket=_port(t, "socket", DEFAULT_SPACENAVD_SOCKET,
+                                                   "spacenavd's socket"),
                              mapping=_mapping(t))
-        if not cfg.socket:
-            raise t.fail("socket", f"must name spacenavd's socket (e.g. "
-                         f"\"{DEFAULT_SPACENAVD_SOCKET}\")")
     elif backend == "stewart-joystick":
         cal = t.raw("calibration", "")
         if not isinstance(cal, str):
             raise t.fail("calibration", f"must be a file name, got {cal!r}")
-        cfg = OperatorConfig(backend, joystick_model=t.string("model", "stewart-joystick"),
+        cfg = OperatorConfig(backend, joystick_model=t.path_value("model", "models",
+                                                           "stewart-joystick"),
                              mapping=_mapping(t),
                              calibration=_relative_path(t, cal) if cal else "")
         m = cfg.mapping
@@ -644,6 +645,22 @@ def _operator(root: _Table) -> OperatorConfig:
         cfg = OperatorConfig(backend)
     t.finish()
     return cfg
+
+
+def _port(t: _Table, key: str, default: Any = None, what: str = "a serial port") -> str:
+    """A serial port or socket; ``@runtime/NAME`` is NAME in the private runtime directory
+    (:mod:`robocrane.runtime`, created and checked here, so nobody else can take it)."""
+    from robocrane import runtime
+
+    port = t.string(key) if default is None else t.string(key, default)
+    if not port.strip():
+        example = "\"/dev/ttyS0\" or \"@runtime/spaceball\"" if key == "port" else \
+            "\"/var/run/spnav.sock\" or \"@runtime/spnav.sock\""
+        raise t.fail(key, f"must name {what} (e.g. {example})")
+    try:
+        return runtime.expand(port)
+    except runtime.RuntimeDirError as exc:
+        raise t.fail(key, str(exc)) from None
 
 
 def _snap(t: _Table, key: str, dt: float, whole_s: float, what: str) -> float:
@@ -675,9 +692,10 @@ def _sim(root: _Table, period_s: float) -> SimConfig:
     damping = t.raw("platform_damping", [0.0, 0.0])
     if (not isinstance(damping, list) or len(damping) != 2
             or not all(isinstance(x, int | float) and not isinstance(x, bool) for x in damping)
-            or not all(math.isfinite(x) and x >= 0 for x in damping)):
+            or not all(math.isfinite(as_float(x)) and x >= 0 for x in damping)):
         raise t.fail("platform_damping", "must be [linear N·s/m, angular N·m·s/rad], "
                      f"two numbers not negative, got {damping!r}")
+    t.check_range("platform_damping", damping)
     cfg = SimConfig(
         physics_dt_s=snapped,
         board_dt_s=board,
@@ -727,8 +745,23 @@ def _calibration(root: _Table) -> Calibration | None:
         t.array("viscous_nm_s", (N_DRIVES,), nonnegative=True, broadcast_scalar=True),
         t.string("note", ""),
     )
+    problem = note_problem(cal.note)
+    if problem is not None:
+        raise t.fail("note", problem)
     t.finish()
     return cal
+
+
+MAX_NOTE_CHARS = 500
+
+
+def note_problem(note: str) -> str | None:
+    """What is wrong with a calibration note (one line of text), or None."""
+    if len(note) > MAX_NOTE_CHARS:
+        return f"must be at most {MAX_NOTE_CHARS} characters, got {len(note)}"
+    if any(ord(c) < 32 or ord(c) == 127 for c in note):
+        return "must be one line of text (no control characters)"
+    return None
 
 
 def load_hw_profile_data(data: dict[str, Any], file: str = "<string>") -> HardwareProfile:
@@ -737,7 +770,7 @@ def load_hw_profile_data(data: dict[str, Any], file: str = "<string>") -> Hardwa
     Raises:
         HardwareProfileError: a missing, malformed, unknown or inconsistent field.
     """
-    root = _Table(data, file, "", HardwareProfileError)
+    root = _Table(data, file, "", HardwareProfileError, HW_RANGES)
     name = root.string("name", Path(file).stem)
     description = root.string("description", "")
     ct = root.table("control", required=False)

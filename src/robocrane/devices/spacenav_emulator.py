@@ -21,6 +21,7 @@ import math
 import os
 import select
 import socket
+import stat
 import sys
 import threading
 import time
@@ -42,8 +43,10 @@ from robocrane.errors import RobocraneError
 
 __all__ = ["DEFAULT_EMULATOR_SOCKET", "SpacenavdEmulator", "add_arguments", "run"]
 
-DEFAULT_EMULATOR_SOCKET: Final = "/tmp/robocrane-spacenav/spnav.sock"
-"""Where ``robocrane devices spacenavd-emulator`` listens by default (``hw/sim-spacenav.toml``)."""
+DEFAULT_EMULATOR_SOCKET: Final = "@runtime/spnav.sock"
+"""Where ``robocrane devices spacenavd-emulator`` listens by default (``hw/sim-spacenav.toml``):
+in the private per-user runtime directory (:mod:`robocrane.runtime`), where no other user
+of the host can take the name first and feed operator input."""
 REPORT_PERIOD_S: Final = 0.008
 """A held cap is reported every 8 ms (a SpaceNavigator's USB report rate)."""
 
@@ -78,8 +81,12 @@ class SpacenavdEmulator:
         if self._server is not None:
             return self
         os.makedirs(os.path.dirname(self.path) or ".", exist_ok=True)
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(self.path)
+        try:
+            if not stat.S_ISSOCK(os.lstat(self.path).st_mode):
+                raise RobocraneError(f"{self.path}: exists and is not a socket (not replaced)")
+            os.unlink(self.path)  # a socket left by an earlier run
+        except FileNotFoundError:
+            pass
         srv = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         srv.bind(self.path)
         srv.listen(8)
@@ -272,7 +279,13 @@ def run(args: argparse.Namespace, out: Any = None) -> int:
     """Serve until Ctrl-C (or ``--duration``); prints the socket path first."""
     stream = sys.stdout if out is None else out
     t_end = math.inf if args.duration is None else time.monotonic() + args.duration
-    emu = SpacenavdEmulator(args.socket, protocol=args.protocol)
+    from robocrane import runtime
+
+    try:
+        path = runtime.expand(args.socket)
+    except runtime.RuntimeDirError as exc:
+        raise RobocraneError(f"--socket: {exc}") from None
+    emu = SpacenavdEmulator(path, protocol=args.protocol)
     try:
         emu.start()
     except OSError as exc:
