@@ -1,80 +1,70 @@
-"""Property test: seeded random operator timelines on both cranes, closed loop.
+"""Property test and fault drills on the simulated crane's ground truth (the runs of
+``robocrane soak``, :mod:`robocrane.apps.soak`).
 
-Each run strings together hundreds of random operator "timelines" (segments of
-0.03–0.25 s: random inputs, frame changes, joystick buttons, force mode, home,
-stop/reset/servo) from a random feasible start with a random payload. Over
-all runs (a few thousand segments per test session) the invariants are:
-
-* no cycle commands a pose whose exact tensions or plane distances are infeasible;
-* no cable of the simulated crane goes slack;
-* every cycle's QP returns.
+Each property run strings together random operator commands (inputs in every frame,
+buttons, run-time rate and force set-point, force, stiffness, home, go-to moves,
+dropouts, stop/reset/servo) from a random start the controller keeps, with a random
+payload up to the rating, and checks the plant's true tensions every cycle against
+``[t_min, t_max]``, the set-points against the commanded pose's cable lengths, that no
+fault latches and that every commanded pose is exactly feasible. A drill injects one
+fault class while the platform moves with its rated payload and checks the detection,
+its latency, what the platform did after it and that no drive is left enabled.
 """
 
 from __future__ import annotations
 
-import numpy as np
+import json
+
 import pytest
 
-import robocrane
-from robocrane.apps.simulate import simulate
-from robocrane.crane import Crane
-
-from ..conftest import MODELS, random_poses
+from robocrane.apps import soak
+from robocrane.apps.cli import main
 
 pytestmark = pytest.mark.slow
 
-RUNS = 5
-RUN_S = 20.0
-BUTTONS = (1, 2, 3, 5, 6, 7)
+SEEDS = range(10, 18)  # four runs per crane (the crane alternates with the seed)
 
 
-def random_timeline(rng: np.random.Generator, crane: Crane, duration_s: float) -> list:
-    tools = sorted(crane.tools)
-    tl: list = [(0.0, "button", "servo"), (0.0, "button", 3), (0.0, "button", 3)]
-    t = 0.05
-    while t < duration_s - 0.5:
-        u = rng.random()
-        if u < 0.55:
-            axes = rng.uniform(-1, 1, 6) * (rng.random(6) < 0.5)
-            tl.append((t, "input", axes.tolist()))
-        elif u < 0.65:
-            tl.append((t, "input", [0.0] * 6))
-        elif u < 0.75:
-            frame = rng.choice(["base", "platform", "tool", "base-aligned"])
-            if frame in ("tool", "base-aligned"):
-                frame = f"{frame}:{rng.choice(tools)}"
-            tl.append((t, "frame", str(frame)))
-        elif u < 0.92:
-            tl.append((t, "button", int(rng.choice(BUTTONS))))
-        elif u < 0.96:
-            tl.append((t, "button", "home"))
-        elif u < 0.98:
-            tl.append((t, "input", None))  # dropout: the input goes stale
-        else:
-            tl += [(t, "button", "stop"), (t + 0.1, "button", "reset"),
-                   (t + 0.2, "button", "servo")]
-            t += 0.2
-        t += float(rng.uniform(0.03, 0.25))
-    return tl
+@pytest.mark.parametrize("seed", SEEDS)
+def test_a_random_timeline_keeps_every_invariant_on_the_true_crane(seed: int) -> None:
+    r = soak.run_property(seed)
+    assert r.cycles == int(soak.RUN_S * 1000)
+    assert not r.violations, r.violations
+    assert r.commands > 30  # a real timeline, not an idle run
+    assert {"rate"} <= set(r.modes)
+    assert 1.0 <= r.min_tension_ratio and r.max_tension_ratio <= 1.0
 
 
-@pytest.mark.parametrize("name", ["nist-large", "nist-mobile"])
-def test_random_timelines_keep_every_invariant(name: str) -> None:
-    crane = robocrane.load_crane(MODELS / f"{name}.toml")
-    rng = np.random.default_rng(1000 if name == "nist-large" else 2000)
-    segments = 0
-    for _run in range(RUNS):
-        payload = float(rng.uniform(0.0, 0.8 * crane.payload.max_mass_kg))
-        start = random_poses(crane, rng, 1, spread=0.6, payload_mass=payload)[0]
-        tl = random_timeline(rng, crane, RUN_S)
-        segments += len(tl)
-        tr = simulate(crane, tl, duration_s=RUN_S, payload_mass=payload, start_pose=start,
-                      seed=int(rng.integers(1 << 30)))
-        active = np.isin(tr.mode, ["rate", "force", "home"])
-        assert tr.status.qp_ok[active].all()
-        assert not any(tr.status.fault), sorted(set(tr.status.fault))
-        assert tr.tensions.min() > 0.0, "a cable went slack in the simulated crane"
-        for k in np.flatnonzero(active)[::7]:
-            rep = crane.feasibility(tr.pose_cmd[k], payload)
-            assert rep.feasible, (k, rep.problems())
-    assert segments > 100 * RUNS  # about 700 random segments per crane
+#: how late each drilled fault may be noticed [s]: the supervision's debounce times (the
+#: stale input: ``operator_timeout_s`` plus a cycle)
+LATENCY_S = {"cable-slack": 0.1, "encoder-stuck": 0.1, "encoder-jump": 0.01,
+             "encoder-drift": 0.05, "drive-fault": 0.01, "load-cell-nan": 0.01,
+             "over-tension": 0.1, "stale-input": 0.26}
+
+
+@pytest.mark.parametrize("kind", soak.FAULT_KINDS)
+def test_every_fault_class_is_noticed_and_leaves_the_crane_safe(kind: str) -> None:
+    for seed in (1, 2):  # one drill on each crane (rated payload, moving)
+        r = soak.run_drill(seed, kind)
+        assert r.detected, f"{kind} on {r.crane} went unnoticed"
+        assert r.latency_s <= LATENCY_S[kind], (r.crane, r.latency_s, r.reason)
+        if kind in ("encoder-stuck", "encoder-jump"):
+            # a loop that cannot see its drum cannot hold a position: all six brake
+            assert r.drives_enabled_at_end == 0, (r.crane, r.reason)
+        if kind not in ("cable-slack", "over-tension"):
+            # (a broken cable leaves the platform swinging on five; the drilled pull
+            # keeps pulling after the stop: neither is the controller's to bound)
+            assert r.max_tension_after_n <= r.t_max_n, (r.crane, r.max_tension_after_n)
+            assert r.travel_after_m < 0.01, (r.crane, r.travel_after_m)
+
+
+def test_the_soak_command_prints_its_tables_and_writes_every_figure(tmp_path, capsys) -> None:
+    out = tmp_path / "soak.json"
+    code = main(["soak", "2", "--seed", "20", "--duration", "3", "--jobs", "1",
+                 "--json", str(out)])
+    text = capsys.readouterr().out
+    assert code == 0, text
+    assert "nist-large" in text and "nist-mobile" in text and "ok: 2 runs" in text
+    data = json.loads(out.read_text())
+    assert [r["seed"] for r in data["runs"]] == [20, 21] and data["drills"] == []
+    assert main(["soak", "--duration", "nan"]) == 2

@@ -45,6 +45,7 @@ EXTENSIONS: tuple[str, ...] = (
     "robocrane.apps.cli.control",
     "robocrane.apps.cli.cache",
     "robocrane.apps.cli.logs",
+    "robocrane.apps.cli.soak",
 )
 
 
