@@ -12,7 +12,13 @@ from __future__ import annotations
 import gc
 import json
 import sys
+from collections.abc import Callable, Sequence
 from typing import Any
+
+CycleHook = Callable[[Any, Any], None]
+"""Called as ``hook(ctl, status)`` once per cycle, right after the step and before the
+loop sleeps (the command channel: it drains commands and publishes a snapshot); it must
+not raise and must return quickly."""
 
 
 def freeze_heap() -> None:
@@ -47,9 +53,11 @@ def open_controller(model: str, hw: str, payload_kg: float, solver: str) -> tupl
 
 
 def run_servo(ctl: Any, profile: Any, *, duration_s: float | None = None, servo_on: bool = False,
-              print_every_s: float = 1.0, json_lines: bool = False) -> int:
+              print_every_s: float = 1.0, json_lines: bool = False,
+              hooks: Sequence[CycleHook] = ()) -> int:
     """The host loop: one :meth:`~robocrane.control.Controller.step` per period on the
-    devices' clock until ``duration_s`` (None: until Ctrl-C), then :func:`stop_servo`."""
+    devices' clock until ``duration_s`` (None: until Ctrl-C), then :func:`stop_servo`;
+    each of ``hooks`` is called after every step (:data:`CycleHook`)."""
     clock = ctl.devices.clock
     ctl.start()
     freeze_heap()
@@ -64,6 +72,8 @@ def run_servo(ctl: Any, profile: Any, *, duration_s: float | None = None, servo_
     try:
         while t_end is None or t_next < t_end:
             st = ctl.step()
+            for hook in hooks:
+                hook(ctl, st)
             now = clock.now()
             if now - last_print >= print_every_s:
                 last_print = now
