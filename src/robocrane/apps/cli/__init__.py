@@ -36,6 +36,7 @@ EXTENSIONS: tuple[str, ...] = (
     "robocrane.apps.cli.control",
     "robocrane.apps.cli.cache",
     "robocrane.apps.cli.logs",
+    "robocrane.apps.cli.ctl",
 )
 
 
@@ -211,6 +212,16 @@ def _cmd_tensions(args: argparse.Namespace) -> int:
 def _cmd_demo(args: argparse.Namespace) -> int:
     from robocrane.apps.demo import run_demo
 
+    if args.panel:
+        from robocrane.apps.panel.live import run_live_demo
+        from robocrane.apps.panel.process import check_panel_host
+
+        if args.kind != "teleop":
+            raise UsageError("--panel plays the teleoperation demo (--kind teleop)")
+        check_panel_host(args.panel_host, args.panel_allow_remote)
+        return run_live_demo(args.model, port=args.port, host=args.panel_host,
+                             allow_remote=args.panel_allow_remote, socket_path=args.socket,
+                             record=args.record, force=args.force, duration_s=args.duration)
     return run_demo(args.model, args.out, json_output=args.json, kind=args.kind,
                     record=args.record, force=args.force)
 
@@ -269,6 +280,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="write a session log of the teleoperation (MCAP)")
     sp.add_argument("--force", action="store_true",
                     help="replace earlier outputs (else new ones get a dated name)")
+    from robocrane.apps.cli.control import add_channel_arguments
+
+    add_channel_arguments(sp)
+    sp.add_argument("--duration", type=float, default=None, metavar="S",
+                    help="with --panel: end after this long (default: until Ctrl-C)")
 
     sp = verb("bench", _cmd_bench, "run the benchmark suite (medians, p99, ratios)")
     sp.add_argument("suite", nargs="*", default=[], help="suites to run (default: all)")

@@ -54,12 +54,21 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 def _cmd_servo(args: argparse.Namespace) -> int:
     """Drop-in servo mode: the controller runs on whatever devices the profile names;
     the session is recorded (``--record FILE``, by default a dated file under
-    :func:`robocrane.apps.log.session_dir`; ``--no-record`` turns it off)."""
+    :func:`robocrane.apps.log.session_dir`; ``--no-record`` turns it off); commands reach
+    it at run time over its socket (``robocrane ctl``) and from the panel (``--panel``)."""
     import sys
 
     from robocrane import _io
     from robocrane.apps.servo import open_controller, run_servo
 
+    if args.panel:
+        from robocrane.apps.panel.process import check_panel_host
+
+        if args.no_socket:
+            from robocrane.apps.cli import UsageError
+
+            raise UsageError("--panel needs the command socket (drop --no-socket)")
+        check_panel_host(args.panel_host, args.panel_allow_remote)
     path = None
     if not args.no_record:
         from robocrane.apps.log import session_dir
@@ -81,10 +90,28 @@ def _cmd_servo(args: argparse.Namespace) -> int:
         rec = SessionRecorder(path, ctl, kind="servo", metadata=meta, force=args.force)
         run_ctl = RecordedController(ctl, rec, source="servo")
         print(f"robocrane servo: recording the session to {path}", file=sys.stderr)
+    link = panel = None
+    hooks: list[Any] = []
     try:
+        if not args.no_socket:
+            from robocrane.apps.channel import HostLink
+
+            link = HostLink(run_ctl, socket_path=args.socket, recorder=rec, raw_ctl=ctl)
+            hooks.append(link)
+            print(f"robocrane servo: commands on {link.socket_path} (robocrane ctl)",
+                  file=sys.stderr)
+        if args.panel and link is not None:
+            from robocrane.apps.panel.process import PanelProcess
+
+            panel = PanelProcess(link.socket_path or "", args.panel_host, args.port,
+                                 args.panel_allow_remote)
         return run_servo(run_ctl, profile, duration_s=args.duration, servo_on=args.servo_on,
-                         print_every_s=args.print_every, json_lines=args.json)
+                         print_every_s=args.print_every, json_lines=args.json, hooks=hooks)
     finally:
+        if panel is not None:
+            panel.close()
+        if link is not None:
+            link.close()
         if rec is not None:
             r = rec.close()
             print(f"robocrane servo: session log {r.path}: {r.cycles} cycles, "
@@ -115,6 +142,27 @@ def _cmd_friction(args: argparse.Namespace) -> int:
         if args.write:
             print(f"calibration written to {profile.source}")
     return 0
+
+
+def add_channel_arguments(sp: Any, socket: bool = True) -> None:
+    """The run-time command channel's and the panel's options (servo, demo)."""
+    from robocrane.apps.panel.process import DEFAULT_PORT
+
+    if socket:
+        sp.add_argument("--socket", default=None, metavar="PATH",
+                        help="the command socket (default: servo.sock in the private "
+                             "runtime directory; robocrane ctl talks to it)")
+        sp.add_argument("--no-socket", action="store_true",
+                        help="no run-time command channel")
+    sp.add_argument("--panel", action="store_true",
+                    help="serve the operator's front panel (a web page, viser)")
+    sp.add_argument("--port", type=int, default=DEFAULT_PORT,
+                    help=f"the panel's port (default {DEFAULT_PORT})")
+    sp.add_argument("--panel-host", default="127.0.0.1", metavar="ADDR",
+                    help="the panel's address (default 127.0.0.1; use an SSH tunnel)")
+    sp.add_argument("--panel-allow-remote", action="store_true",
+                    help="let --panel-host be another address than loopback (the panel "
+                         "has no authentication: anyone who reaches it can steer the crane)")
 
 
 def register(sub: Any) -> None:
@@ -159,6 +207,7 @@ def register(sub: Any) -> None:
                             help="do not record the session")
             sp.add_argument("--force", action="store_true",
                             help="replace an existing --record file")
+            add_channel_arguments(sp)
         else:
             sp.add_argument("--write", action="store_true",
                             help="write the result into the profile's [calibration]")
