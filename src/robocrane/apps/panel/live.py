@@ -12,7 +12,6 @@ drives from the panel. After the script the run goes on until Ctrl-C (or
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 import time
 from collections.abc import Sequence
@@ -116,6 +115,51 @@ class ScriptPlayer:
             print(f"robocrane demo: {source} took over ({name})", file=sys.stderr)
 
 
+def realtime_controller(crane: Any, script: Sequence[tuple[float, str, Any]],
+                        payload_kg: float, start_pose: Any = None) -> tuple[Any, ...]:
+    """The controller on the simulated crane paced in real time, its joystick played from
+    ``script`` (a demo script: inputs and numbered buttons; its commands are returned for
+    a :class:`ScriptPlayer`): ``(ctl, plant, clock, scripted operator, takeover operator,
+    commands, profile)``."""
+    import dataclasses
+
+    from robocrane.apps.simulate import BUTTON_PRESS_S, OPERATOR_PACKET_S
+    from robocrane.control.controller import Controller, Devices
+    from robocrane.control.settings import settings_from_profile
+    from robocrane.control.solvers import DEFAULT_SOLVER
+    from robocrane.devices.clock import PacedClock
+    from robocrane.devices.scripted import ScriptedOperatorInput
+    from robocrane.hwprofile import load_hw_profile
+    from robocrane.sim.options import SimOptions
+    from robocrane.sim.plant import SimulatedCrane
+
+    profile = dataclasses.replace(load_hw_profile("sim"), clock="monotonic")
+    settings = settings_from_profile(profile, crane)
+    steps, commands = split_script(script, BUTTON_PRESS_S)
+    sim = SimulatedCrane(crane, payload_mass=payload_kg, pose=start_pose,
+                         options=SimOptions.from_profile(profile))
+    clock = PacedClock(sim)
+    scripted = ScriptedOperatorInput(steps, clock, origin_s=clock.origin_s,
+                                     timeout_s=settings.operator_timeout_s,
+                                     packet_period_s=OPERATOR_PACKET_S)
+    operator = TakeoverOperator(scripted, clock)
+    a = profile.analog
+    devices = Devices(drives=sim.drives, operator=operator, clock=clock,
+                      torque=sim.torque_output, analog=sim.analog,
+                      force_channel=a.force_sensor_channel,
+                      load_cell_channels=tuple(a.load_cell_channels),
+                      load_cell_scale_v_per_n=a.load_cell_scale_v_per_n,
+                      load_cell_offset_v=a.load_cell_offset_v)
+    ctl = Controller(crane, devices, DEFAULT_SOLVER, settings, payload_kg)
+    return ctl, sim, clock, scripted, operator, commands, profile
+
+
+def restart_script_clock(clock: Any, plant: Any, scripted: Any) -> None:
+    """Let the script's time start now (the set-up took a while)."""
+    clock.origin_s = time.monotonic() - plant.time_s
+    scripted.origin_s = clock.origin_s
+
+
 def run_live_demo(model: str, *, port: int = 8080, host: str = "127.0.0.1",
                   allow_remote: bool = False, socket_path: str | Path | None = None,
                   record: str | Path | None = None, force: bool = False,
@@ -131,42 +175,19 @@ def run_live_demo(model: str, *, port: int = 8080, host: str = "127.0.0.1",
     )
     from robocrane.apps.panel.process import PanelProcess
     from robocrane.apps.servo import run_servo
-    from robocrane.apps.simulate import BUTTON_PRESS_S, OPERATOR_PACKET_S
-    from robocrane.control.controller import Controller, Devices
-    from robocrane.control.settings import settings_from_profile
     from robocrane.control.solvers import DEFAULT_SOLVER
-    from robocrane.devices.clock import PacedClock
-    from robocrane.devices.scripted import ScriptedOperatorInput
-    from robocrane.hwprofile import load_hw_profile
     from robocrane.model import load_crane
     from robocrane.poses import pose_from_xyzrpy
-    from robocrane.sim.options import SimOptions
-    from robocrane.sim.plant import SimulatedCrane
 
     crane = load_crane(model)
-    profile = dataclasses.replace(load_hw_profile("sim"), clock="monotonic")
-    settings = settings_from_profile(profile, crane)
     start = pose_from_xyzrpy(*TELEOP_START) if crane.name == "nist-large" else None
     script = TELEOP_SCRIPT if crane.tools.get("pipe-flange") is not None else [
         e for e in TELEOP_SCRIPT if not (e[1] == "frame" and str(e[2]).startswith("tool"))]
-    steps, commands = split_script(script, BUTTON_PRESS_S)
     if record is not None:
         _io.claim(record, "overwrite" if force else "error")
-    sim = SimulatedCrane(crane, payload_mass=TELEOP_PAYLOAD_KG, pose=start,
-                         options=SimOptions.from_profile(profile))
-    clock = PacedClock(sim)
-    scripted = ScriptedOperatorInput(steps, clock, origin_s=clock.origin_s,
-                                     timeout_s=settings.operator_timeout_s,
-                                     packet_period_s=OPERATOR_PACKET_S)
-    operator = TakeoverOperator(scripted, clock)
-    a = profile.analog
-    devices = Devices(drives=sim.drives, operator=operator, clock=clock,
-                      torque=sim.torque_output, analog=sim.analog,
-                      force_channel=a.force_sensor_channel,
-                      load_cell_channels=tuple(a.load_cell_channels),
-                      load_cell_scale_v_per_n=a.load_cell_scale_v_per_n,
-                      load_cell_offset_v=a.load_cell_offset_v)
-    ctl = Controller(crane, devices, DEFAULT_SOLVER, settings, TELEOP_PAYLOAD_KG)
+    ctl, sim, clock, scripted, operator, commands, profile = realtime_controller(
+        crane, script, TELEOP_PAYLOAD_KG, start)
+    settings = ctl.settings
     rec = None
     run_ctl: Any = ctl
     if record is not None:
@@ -188,9 +209,7 @@ def run_live_demo(model: str, *, port: int = 8080, host: str = "127.0.0.1",
         print(f"robocrane demo: the teleoperation demo plays in real time; the first command "
               f"from the panel or `robocrane ctl --socket {link.socket_path}` takes over; "
               "Ctrl-C ends", file=sys.stderr)
-        # the script's time starts now (the set-up took a while)
-        clock.origin_s = time.monotonic() - sim.time_s
-        scripted.origin_s = clock.origin_s
+        restart_script_clock(clock, sim, scripted)
         return run_servo(run_ctl, profile, duration_s=duration_s, servo_on=False,
                          print_every_s=5.0, hooks=[player, link])
     finally:
@@ -203,4 +222,5 @@ def run_live_demo(model: str, *, port: int = 8080, host: str = "127.0.0.1",
             print(f"robocrane demo: session log {r.path}: {r.cycles} cycles", file=sys.stderr)
 
 
-__all__ = ["ScriptPlayer", "TakeoverOperator", "run_live_demo", "split_script"]
+__all__ = ["ScriptPlayer", "TakeoverOperator", "realtime_controller", "restart_script_clock",
+           "run_live_demo", "split_script"]

@@ -1,9 +1,11 @@
 """Start and stop the panel process beside a host loop.
 
-The panel runs in a process of its own at a lower priority (``nice`` 10): the viser
+The panel runs in a process of its own at the lowest priority (``nice`` 19): the viser
 server, the scopes' serialisation and the preview's checks never compete with the
-control loop for the interpreter lock, and on a busy machine the scheduler favours the
-loop. It reaches the controller only through the command socket and the snapshot.
+control loop for the interpreter lock, and on a busy machine the scheduler gives the
+loop the processor whenever it wakes (the panel takes what the loop leaves, which on a
+crane's computer is most of it). It reaches the controller only through the command
+socket and the snapshot.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from pathlib import Path
 
 from robocrane.errors import RobocraneError
 
-PANEL_NICE = 10
+PANEL_NICE = 19
 """The panel process's niceness (the control loop's is 0)."""
 DEFAULT_PORT = 8080
 

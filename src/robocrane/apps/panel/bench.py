@@ -1,0 +1,219 @@
+"""Does the panel slow the control cycle? ``python -m robocrane.apps.panel.bench``.
+
+Two runs of the servo host loop on the simulated crane paced in real time (1 ms period),
+its joystick moving the platform to and fro: **without** the panel (the loop alone), and
+**with** it — the command channel and snapshot hook in the loop, the panel process, and a
+headless Chromium on the page (software WebGL) refreshing scopes and 3-D view, while a
+client polls ``status`` twice a second. A probe hook records when each cycle ended;
+from it: the control period (start to start) median, p99 and maximum, the step time, and
+the overruns (a cycle that ended after the next one should have started).
+
+The browser runs under ``SCHED_IDLE`` (it gets the processor only when nothing else
+wants it): on a crane it runs on the operator's own machine or behind an SSH tunnel, and
+here, rendering WebGL in software on two shared cores, it would otherwise measure the
+renderer rather than the panel. The panel process itself runs as it always does
+(``nice`` 19, :mod:`robocrane.apps.panel.process`).
+
+    python -m robocrane.apps.panel.bench --duration 600      # the 10-minute table
+    python -m robocrane.apps.panel.bench --duration 20       # a quick look
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_FLAGS = ("--headless=new", "--no-sandbox", "--disable-gpu",
+                  "--disable-background-networking", "--disable-component-update",
+                  "--disable-sync", "--no-first-run", "--disable-quic", "--use-gl=angle",
+                  "--use-angle=swiftshader", "--enable-unsafe-swiftshader")
+"""Headless Chromium on this machine: no sandbox as root, no network chatter, software
+WebGL (SwiftShader)."""
+
+
+class Probe:
+    """A hook that records, for every cycle, when it ended and how long its step took."""
+
+    def __init__(self, n: int, dt: float) -> None:
+        self.t_end = np.zeros(n)
+        self.step = np.zeros(n)
+        self.n = 0
+        self.dt = dt
+        self._perf = time.perf_counter
+
+    def __call__(self, ctl: Any, st: Any) -> None:
+        k = self.n
+        if k < len(self.t_end):
+            self.t_end[k] = self._perf()
+            self.step[k] = st.timings_s[-1]
+            self.n = k + 1
+
+    def samples(self, warmup_s: float = 3.0) -> dict[str, Any]:
+        """Periods and step times [µs] after the warm-up, and the overruns: cycles that
+        ended more than a period after their place on the loop's grid (the grid aligned
+        with the earliest cycle so far)."""
+        k0 = min(self.n - 2, round(warmup_s / self.dt))
+        t = self.t_end[k0:self.n]
+        late = t - (t[0] + np.arange(len(t)) * self.dt)
+        return {"period_us": np.diff(t) * 1e6, "step_us": self.step[k0:self.n] * 1e6,
+                "overruns": int(np.sum(late - np.minimum.accumulate(late) > self.dt))}
+
+
+def summarise(parts: list[dict[str, Any]]) -> dict[str, Any]:
+    period = np.concatenate([p["period_us"] for p in parts])
+    step = np.concatenate([p["step_us"] for p in parts])
+    return {"cycles": len(step), "period_median_us": float(np.median(period)),
+            "period_p99_us": float(np.percentile(period, 99)),
+            "period_max_us": float(period.max()),
+            "step_median_us": float(np.median(step)),
+            "step_p99_us": float(np.percentile(step, 99)),
+            "overruns": sum(p["overruns"] for p in parts)}
+
+
+def motion_script(duration_s: float) -> list[tuple[float, str, Any]]:
+    """Servo on, then the joystick to and fro along X and Y, two seconds each way."""
+    out: list[tuple[float, str, Any]] = [(0.0, "button", "servo")]
+    t = 0.5
+    k = 0
+    axes = ([0.4, 0, 0, 0, 0, 0], [0, 0.4, 0, 0, 0, 0.2], [-0.4, 0, 0, 0, 0, 0],
+            [0, -0.4, 0, 0, 0, -0.2])
+    while t < duration_s:
+        out.append((t, "input", list(axes[k % 4])))
+        t += 2.0
+        k += 1
+    return out
+
+
+def watch(url: str, socket_path: str, seconds: float) -> int:
+    """The browser and the status poll, in a process of their own (``SCHED_IDLE``): a
+    thread of the loop's process would take the interpreter lock from it."""
+    from playwright.sync_api import sync_playwright
+
+    from robocrane.apps.channel import ChannelClient
+
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    except (AttributeError, OSError):
+        os.nice(19)
+    t_end = time.monotonic() + seconds
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=list(CHROMIUM_FLAGS))
+        page = browser.new_page(viewport={"width": 1600, "height": 1000})
+        for _ in range(60):
+            try:
+                page.goto(url)
+                break
+            except Exception:
+                time.sleep(1.0)
+        page.wait_for_selector("#rc-status", timeout=120000)
+        print("robocrane bench: browser connected", file=sys.stderr, flush=True)
+        with ChannelClient(socket_path) as c:
+            while time.monotonic() < t_end:
+                c.status()
+                page.wait_for_timeout(500)
+        browser.close()
+    return 0
+
+
+def run(duration_s: float, panel: bool, port: int, warmup_s: float) -> dict[str, Any]:
+    """One run (see the module docstring): its samples after ``warmup_s``."""
+    from robocrane.apps.channel import HostLink
+    from robocrane.apps.panel.live import realtime_controller, restart_script_clock
+    from robocrane.apps.panel.process import PanelProcess
+    from robocrane.apps.servo import run_servo
+    from robocrane.model import load_crane
+
+    crane = load_crane("nist-large")
+    total = duration_s + warmup_s
+    script = motion_script(total + 30.0)
+    ctl, sim, clock, scripted, _op, _commands, profile = realtime_controller(
+        crane, script, 100.0)
+    probe = Probe(round((total + 10.0) / ctl.dt), ctl.dt)
+    hooks: list[Any] = []
+    link = proc = watcher = None
+    rundir = tempfile.mkdtemp(prefix="robocrane-bench-")
+    os.environ["ROBOCRANE_RUNTIME_DIR"] = rundir
+    ctl.command("servo")
+    try:
+        if panel:
+            link = HostLink(ctl, socket_path=Path(rundir) / "servo.sock")
+            hooks.append(link)
+            proc = PanelProcess(link.socket_path or "", "127.0.0.1", port)
+            watcher = subprocess.Popen(
+                [sys.executable, "-m", "robocrane.apps.panel.bench", "--watch",
+                 f"http://127.0.0.1:{port}/", "--socket", str(link.socket_path),
+                 "--duration", str(total + 60.0)])
+        hooks.append(probe)
+        restart_script_clock(clock, sim, scripted)
+        run_servo(ctl, profile, duration_s=total, print_every_s=1e9, hooks=hooks)
+    finally:
+        if watcher is not None:
+            watcher.kill()
+            watcher.wait()
+        if proc is not None:
+            proc.close()
+        if link is not None:
+            link.close()
+    return probe.samples(warmup_s)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m robocrane.apps.panel.bench",
+                                description=(__doc__ or "").split("\n\n")[0])
+    p.add_argument("--duration", type=float, default=60.0, metavar="S",
+                   help="measured time of each configuration [s] (the issue's table: 600)")
+    p.add_argument("--rounds", type=int, default=None,
+                   help="alternate the two configurations this many times (default: one "
+                        "round per 2 minutes), so that the machine's other load falls on both")
+    p.add_argument("--warmup", type=float, default=20.0, metavar="S",
+                   help="left out at the start of each run (panel and browser starting) [s]")
+    p.add_argument("--port", type=int, default=8097)
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--watch", default=None, help=argparse.SUPPRESS)
+    p.add_argument("--socket", default=None, help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+    if args.watch:
+        return watch(args.watch, args.socket, args.duration)
+    rounds = args.rounds or max(1, round(args.duration / 120.0))
+    each = args.duration / rounds
+    parts: dict[str, list[dict[str, Any]]] = {"without panel": [], "with panel + browser": []}
+    loads = []
+    for r in range(rounds):
+        for name, with_panel in (("without panel", False), ("with panel + browser", True)):
+            print(f"round {r + 1}/{rounds}: {name}, {each:g} s …", file=sys.stderr, flush=True)
+            parts[name].append(run(each, with_panel, args.port, args.warmup))
+            loads.append(os.getloadavg()[0])
+    rows = {name: summarise(v) for name, v in parts.items()}
+    base = rows["without panel"]
+    pan = rows["with panel + browser"]
+    ratio = pan["period_p99_us"] / base["period_p99_us"]
+    if args.json:
+        print(json.dumps({"runs": rows, "p99_ratio": ratio, "load_1min": loads}))
+        return 0
+    head = (f"{'run':22s} {'cycles':>8s} {'period med':>10s} {'p99':>9s} {'max':>10s} "
+            f"{'step med':>9s} {'step p99':>9s} {'overruns':>9s}")
+    print(head)
+    print("-" * len(head))
+    for name, row in rows.items():
+        print(f"{name:22s} {row['cycles']:8d} {row['period_median_us']:8.0f}us "
+              f"{row['period_p99_us']:7.0f}us {row['period_max_us']:8.0f}us "
+              f"{row['step_median_us']:7.0f}us {row['step_p99_us']:7.0f}us "
+              f"{row['overruns']:9d}")
+    print(f"period p99 with / without the panel: {ratio:.2f} (target <= 1.2); overruns "
+          f"added: {pan['overruns'] - base['overruns']}; {rounds} rounds alternated; 1-min "
+          f"load average {min(loads):.1f}..{max(loads):.1f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
