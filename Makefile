@@ -24,7 +24,6 @@ demo: $(STAMP)
 	$(VENV)/bin/robocrane demo
 
 test: $(STAMP)
-	@# the panel's real-browser test drives Debian's chromium (a browser download cannot work)
 	test -x /usr/bin/chromium || (apt-get update -qq && apt-get install -y -qq chromium)
 	$(PY) -m pytest
 	@echo "bounds-checked: the control and sim tests again with NUMBA_BOUNDSCHECK=1 in a fresh kernel cache"
