@@ -432,9 +432,9 @@ class PanelApp:
         self.clearance = ClearanceModel(crane, None if half is None else np.asarray(half), com,
                                         every=1, period_s=float(info["dt_s"]))
         self.lock = ControlLock()
+        self._check_lock = threading.Lock()  # (one clearance model: one check at a time)
         self.scopes = ScopeBuffer(self.snap.layout)
         self.row: dict[str, Any] | None = None
-        self.goto_sent_by: int | None = None
         self._rows_seen = max(0, self.snap.rows_written - 10 * 50)
         self._panels: dict[int, ClientPanel] = {}
         self._panels_lock = threading.Lock()
@@ -481,12 +481,9 @@ class PanelApp:
         if not ok:
             return {"ok": False, "applied": False, "refusal": why}
         try:
-            reply = self.channel.command(name, source=f"panel:browser-{client_id}")
+            return self.channel.command(name, source=f"panel:browser-{client_id}")
         except ChannelError as exc:
             return {"ok": False, "applied": False, "error": str(exc)}
-        if name.startswith("goto:") and reply.get("applied"):
-            self.goto_sent_by = client_id
-        return reply
 
     def tune(self, client_id: int, name: str, value: float) -> dict[str, Any]:
         ok, why = self.lock.may_command(client_id)
@@ -500,13 +497,15 @@ class PanelApp:
 
     def check(self, pose: Any) -> tuple[PoseCheck, list[str]]:
         """The preview of a target: its own check, and the way there from the command."""
-        chk = check_pose(self.crane, pose, self.payload_mass, self.payload_com,
-                         self.clearance, self.clearance_m)
-        path: list[str] = []
-        if chk.ok and self.row is not None:
-            start = np.asarray(self.row["pose_cmd"]).reshape(4, 4)
-            path = check_path(self.crane, start, pose, self.payload_mass, self.payload_com,
-                              self.clearance, self.clearance_m)
+        row = self.row
+        with self._check_lock:
+            chk = check_pose(self.crane, pose, self.payload_mass, self.payload_com,
+                             self.clearance, self.clearance_m)
+            path: list[str] = []
+            if chk.ok and row is not None:
+                start = np.asarray(row["pose_cmd"]).reshape(4, 4)
+                path = check_path(self.crane, start, pose, self.payload_mass,
+                                  self.payload_com, self.clearance, self.clearance_m)
         return chk, path
 
     def _link(self) -> str:
@@ -557,8 +556,9 @@ class PanelApp:
             if any(p.ahead.value for p in panels):
                 ahead = extrapolate(np.asarray(row["pose_cmd"]).reshape(4, 4),
                                     np.asarray(row["twist"]), 1.0)
-                chk = check_pose(self.crane, ahead, self.payload_mass, self.payload_com,
-                                 self.clearance, self.clearance_m)
+                with self._check_lock:
+                    chk = check_pose(self.crane, ahead, self.payload_mass, self.payload_com,
+                                     self.clearance, self.clearance_m)
                 ahead_lines = chk.problems
                 self.scene.show_ahead(ahead)
             else:
