@@ -251,3 +251,39 @@ def test_panel_refuses_a_remote_address_without_the_flag(
     assert "no authentication" in err and "ssh -L" in err
     assert main(["servo", "--no-record", "--panel", "--no-socket"]) == 2
     assert main(["demo", "--panel", "--kind", "kinematics"]) == 2
+
+
+def test_channel_commands_are_logged_with_their_source(runtime_dir: Path,
+                                                       tmp_path: Path) -> None:
+    pytest.importorskip("mujoco")
+    from robocrane.apps.channel import HostLink
+    from robocrane.apps.log.reader import read_log
+    from robocrane.apps.log.recorder import RecordedController, SessionRecorder
+    from robocrane.apps.servo import open_controller
+    from robocrane.control.solvers import DEFAULT_SOLVER
+
+    _crane, _profile, ctl = open_controller("nist-large", "sim", 0.0, DEFAULT_SOLVER)
+    ctl.start()
+    path = tmp_path / "s.mcap"
+    rec = SessionRecorder(path, ctl, kind="servo")
+    run_ctl = RecordedController(ctl, rec, source="servo")
+    link = HostLink(run_ctl, socket_path=runtime_dir / "servo.sock", recorder=rec,
+                    raw_ctl=ctl, poll_every_s=0.001)
+    try:
+        p = Peer(link.socket_path)
+
+        def loop_cycles(n: int) -> None:
+            for _ in range(n):
+                st = run_ctl.step()
+                link(run_ctl, st)
+                ctl.devices.clock.sleep_until(ctl.devices.clock.now() + ctl.dt)
+
+        p.send(encode({"op": "command", "name": "servo", "source": "ctl"}))
+        p.send(encode({"op": "command", "name": "rate:9", "source": "panel:browser-2"}))
+        loop_cycles(20)
+    finally:
+        link.close()
+        rec.close()
+    cmds = read_log(path).messages["/operator/command"]
+    assert [(c["name"], c["source"], c["accepted"]) for c in cmds] == [
+        ("servo", "ctl", True), ("rate:9", "panel:browser-2", False)]
