@@ -560,7 +560,7 @@ class PanelApp:
                     chk = check_pose(self.crane, ahead, self.payload_mass, self.payload_com,
                                      self.clearance, self.clearance_m)
                 ahead_lines = chk.problems
-                self.scene.show_ahead(ahead)
+                self.scene.show_ahead(ahead, chk.tensions)
             else:
                 self.scene.show_ahead(None)
         series = self.scopes.series() if scopes else {}

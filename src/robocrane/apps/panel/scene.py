@@ -152,6 +152,10 @@ class CraneScene:
         self.ahead = s.add_frame("/ahead", show_axes=False, visible=False)
         s.add_mesh_simple("/ahead/body", vertices=v, faces=f, color=AHEAD_RGB, opacity=0.3,
                           side="double")
+        self.ahead_cables = s.add_line_segments("/ahead_cables",
+                                                points=seg.astype(np.float32),
+                                                colors=AHEAD_RGB, thickness=0.015,
+                                                visible=False)
 
     def update(self, pose: FloatArray, tensions: FloatArray) -> None:
         """The platform at ``pose``, its cables coloured by ``tensions``."""
@@ -174,13 +178,20 @@ class CraneScene:
         self.ghost.visible = True
         self.ghost_cables.visible = True
 
-    def show_ahead(self, pose: FloatArray | None) -> None:
+    def show_ahead(self, pose: FloatArray | None, tensions: FloatArray | None = None) -> None:
+        """Where the current command leads in a second (None: hidden), its cables coloured
+        by the tensions there."""
         if pose is None:
             self.ahead.visible = False
+            self.ahead_cables.visible = False
             return
         self.ahead.wxyz = wxyz(pose[:3, :3])
         self.ahead.position = tuple(pose[:3, 3])
+        self.ahead_cables.points = cable_segments(self.crane, pose).astype(np.float32)
+        t = np.full(6, np.nan) if tensions is None else tensions
+        self.ahead_cables.colors = cable_colours(t, self.t_min, self.t_max)
         self.ahead.visible = True
+        self.ahead_cables.visible = True
 
 
 __all__ = ["CraneScene", "cable_segments", "cylinder_mesh", "platform_mesh", "wxyz"]
