@@ -146,7 +146,10 @@ def test_hello_and_status_carry_what_clients_need(linked: Any) -> None:
     cycles(ctl, link, 30)
     st = p.ask(ctl, link, op="status")["status"]
     assert st["mode"] == "off" and len(st["pose_estimate_xyzrpy"]) == 6
-    assert st["timing"]["cycles"] >= 30 and "period_p99_us" in st["timing"]
+    from robocrane.apps.channel.host import status_timing
+
+    timing = status_timing(st, ctl.dt)
+    assert timing["cycles"] >= 30 and "period_p99_us" in timing
     assert any(c.startswith("test-") for c in st["channel"]["clients"])
 
 

@@ -78,12 +78,18 @@ class ChannelClient:
         whether it was applied or why it was refused."""
         return self.request("command", name=name, source=source)
 
-    def status(self) -> dict[str, Any]:
-        """The controller's status now."""
+    def status(self, timing: bool = False) -> dict[str, Any]:
+        """The controller's status now; with ``timing`` also the cycle's timing over the
+        last 10 s (computed here, from the snapshot's shared memory)."""
         reply = self.request("status")
         if not reply.get("ok"):
             raise ChannelError(str(reply.get("error")))
-        return dict(reply["status"])
+        out = dict(reply["status"])
+        if timing:
+            from robocrane.apps.channel.host import status_timing
+
+            out["timing"] = status_timing(out, float(out.get("dt_s", 0.001)))
+        return out
 
     def close(self) -> None:
         self.sock.close()

@@ -237,7 +237,9 @@ class HostLink:
         }
 
     def status(self) -> dict[str, Any]:
-        """The controller's status now (``robocrane ctl status``)."""
+        """The controller's status now (``robocrane ctl status``). The cycle's timing is
+        not in it: statistics over thousands of cycles would cost the loop a few hundred
+        µs; clients compute them from the snapshot's timing ring (:func:`status_timing`)."""
         ctl = self.raw_ctl
         st = ctl.status
         ms = ctl.mode
@@ -254,10 +256,10 @@ class HostLink:
             tensions_load_cells_n=[float(v) for v in ctl.t_meas],
             tensions_model_n=[float(v) for v in ctl.cycle.tensions_cmd],
             last_refusal=ms.refusal, events=[f"{t:.3f} s: {e}" for t, e in ms.events[-8:]],
-            timing=self.snapshot.timing_stats(),
+            snapshot=str(self.snapshot.path),
             channel={"clients": [p.name for p in self.server.peers] if self.server else [],
                      "applied": self.commands_applied, "refused": self.commands_refused},
-            cycle=int(ctl.number), wall_time=time.time(),
+            cycle=int(ctl.number), dt_s=float(ctl.dt), wall_time=time.time(),
         )
         return out
 
@@ -268,4 +270,20 @@ class HostLink:
         self.snapshot.close()
 
 
-__all__ = ["TUNABLE", "HostLink"]
+def status_timing(status: dict[str, Any], dt_s: float, window_s: float = 10.0,
+                  ) -> dict[str, Any]:
+    """The cycle's timing over the last ``window_s`` (period and step median, p99,
+    maximum; overruns), read from the snapshot a status names (in the client's process)."""
+    from robocrane.apps.channel.snapshot import SnapshotReader
+
+    try:
+        reader = SnapshotReader(status["snapshot"], dt_s)
+    except (KeyError, OSError, ValueError):
+        return {}
+    try:
+        return reader.timing_stats(window_s)
+    finally:
+        reader.close()
+
+
+__all__ = ["TUNABLE", "HostLink", "status_timing"]

@@ -50,7 +50,7 @@ def _cmd_ctl(args: argparse.Namespace) -> int:
     names = list(args.commands)
     if names == ["status"]:
         with ChannelClient(args.socket or default_socket_path()) as c:
-            st = c.status()
+            st = c.status(timing=True)
         print(json.dumps(st) if args.json else _fmt_status(st))
         return EXIT_OK
     bad = [n for n in names if not valid_command(n)]

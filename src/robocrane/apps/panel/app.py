@@ -18,6 +18,7 @@ the others watch, their command buttons disabled, and see who holds it.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import sys
 import threading
@@ -439,7 +440,9 @@ class PanelApp:
         self._panels: dict[int, ClientPanel] = {}
         self._panels_lock = threading.Lock()
         self._stop = threading.Event()
-        self.server = viser.ViserServer(host=host, port=port, label="robocrane", verbose=False)
+        with contextlib.redirect_stdout(sys.stderr):  # (viser's banner: stdout is ours)
+            self.server = viser.ViserServer(host=host, port=port, label="robocrane",
+                                            verbose=False)
         self.scene = CraneScene(self.server.scene, crane, half, com, self.payload_mass)
         h = float(crane.home[2, 3])
         self.server.initial_camera.position = (h * 1.3, -h * 1.3, -h * 0.45)
@@ -576,7 +579,8 @@ class PanelApp:
     def close(self) -> None:
         self._stop.set()
         try:
-            self.server.stop()
+            with contextlib.redirect_stdout(sys.stderr):
+                self.server.stop()
         finally:
             self.channel.close()
 

@@ -106,6 +106,12 @@ def watch(url: str, socket_path: str, seconds: float) -> int:
     except (AttributeError, OSError):
         os.nice(19)
     t_end = time.monotonic() + seconds
+    if not url:
+        with ChannelClient(socket_path) as c:
+            while time.monotonic() < t_end:
+                c.status()
+                time.sleep(0.5)
+        return 0
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=list(CHROMIUM_FLAGS))
         page = browser.new_page(viewport={"width": 1600, "height": 1000})
@@ -125,7 +131,8 @@ def watch(url: str, socket_path: str, seconds: float) -> int:
     return 0
 
 
-def run(duration_s: float, panel: bool, port: int, warmup_s: float) -> dict[str, Any]:
+def run(duration_s: float, panel: bool, port: int, warmup_s: float,
+        browser: bool = True) -> dict[str, Any]:
     """One run (see the module docstring): its samples after ``warmup_s``."""
     from robocrane.apps.channel import HostLink
     from robocrane.apps.panel.live import realtime_controller, restart_script_clock
@@ -151,8 +158,8 @@ def run(duration_s: float, panel: bool, port: int, warmup_s: float) -> dict[str,
             proc = PanelProcess(link.socket_path or "", "127.0.0.1", port)
             watcher = subprocess.Popen(
                 [sys.executable, "-m", "robocrane.apps.panel.bench", "--watch",
-                 f"http://127.0.0.1:{port}/", "--socket", str(link.socket_path),
-                 "--duration", str(total + 60.0)])
+                 f"http://127.0.0.1:{port}/" if browser else "", "--socket",
+                 str(link.socket_path), "--duration", str(total + 60.0)])
         hooks.append(probe)
         restart_script_clock(clock, sim, scripted)
         run_servo(ctl, profile, duration_s=total, print_every_s=1e9, hooks=hooks)
@@ -179,23 +186,27 @@ def main(argv: list[str] | None = None) -> int:
                    help="left out at the start of each run (panel and browser starting) [s]")
     p.add_argument("--port", type=int, default=8097)
     p.add_argument("--json", action="store_true")
+    p.add_argument("--no-browser", action="store_true",
+                   help="the panel without a browser (what the panel process itself costs)")
     p.add_argument("--watch", default=None, help=argparse.SUPPRESS)
     p.add_argument("--socket", default=None, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
-    if args.watch:
+    if args.watch is not None:
         return watch(args.watch, args.socket, args.duration)
     rounds = args.rounds or max(1, round(args.duration / 120.0))
     each = args.duration / rounds
-    parts: dict[str, list[dict[str, Any]]] = {"without panel": [], "with panel + browser": []}
+    second = "with panel" if args.no_browser else "with panel + browser"
+    parts: dict[str, list[dict[str, Any]]] = {"without panel": [], second: []}
     loads = []
     for r in range(rounds):
-        for name, with_panel in (("without panel", False), ("with panel + browser", True)):
+        for name, with_panel in (("without panel", False), (second, True)):
             print(f"round {r + 1}/{rounds}: {name}, {each:g} s …", file=sys.stderr, flush=True)
-            parts[name].append(run(each, with_panel, args.port, args.warmup))
+            parts[name].append(run(each, with_panel, args.port, args.warmup,
+                                   browser=not args.no_browser))
             loads.append(os.getloadavg()[0])
     rows = {name: summarise(v) for name, v in parts.items()}
     base = rows["without panel"]
-    pan = rows["with panel + browser"]
+    pan = rows[second]
     ratio = pan["period_p99_us"] / base["period_p99_us"]
     if args.json:
         print(json.dumps({"runs": rows, "p99_ratio": ratio, "load_1min": loads}))
