@@ -200,6 +200,11 @@ def test_a_live_socket_is_not_taken_over(linked: Any) -> None:
     with pytest.raises(ChannelError, match="already listening"):
         HostLink(ctl, socket_path=link.socket_path)
     assert (link.socket_path.stat().st_mode & 0o777) == 0o600
+    plain = link.socket_path.with_name("notes.txt")
+    plain.write_text("mine")
+    with pytest.raises(ChannelError, match="not a socket"):
+        HostLink(ctl, socket_path=plain)
+    assert plain.read_text() == "mine"
 
 
 def test_ctl_verb(linked: Any, capsys: pytest.CaptureFixture[str]) -> None:

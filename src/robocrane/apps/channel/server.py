@@ -18,6 +18,7 @@ import contextlib
 import os
 import select
 import socket
+import stat
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -64,6 +65,9 @@ class CommandServer:
         self.peers: list[Peer] = []
         self._count = 0
         if self.path.exists() or self.path.is_symlink():
+            if not stat.S_ISSOCK(os.lstat(self.path).st_mode):
+                raise ChannelError(f"{self.path}: exists and is not a socket (give --socket "
+                                   "another path)")
             if _listening(self.path):
                 raise ChannelError(f"{self.path}: another controller is already listening "
                                    "there (stop it, or give --socket another path)")
