@@ -30,7 +30,7 @@ import json
 import math
 import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Final
 
@@ -186,6 +186,12 @@ class LoopStats:
         return out
 
 
+CycleHook = Callable[[Any, Any], None]
+"""Called as ``hook(ctl, status)`` once per cycle, right after the step and before the
+loop sleeps (the command channel: it drains commands and publishes a snapshot); it must
+not raise and must return quickly."""
+
+
 def freeze_heap() -> None:
     """Collect once, then exempt everything allocated so far from the collector.
 
@@ -245,7 +251,8 @@ def run_servo(ctl: Any, profile: Any, *, duration_s: float | None = None, servo_
               print_every_s: float = 1.0, json_lines: bool = False,
               realtime: RealtimeOptions | None = None,
               on_cycle: Callable[[float], None] | None = None,
-              stats_out: list[LoopStats] | None = None, warmup_s: float = 0.0) -> int:
+              stats_out: list[LoopStats] | None = None, warmup_s: float = 0.0,
+              hooks: Sequence[CycleHook] = ()) -> int:
     """The host loop: one :meth:`~robocrane.control.Controller.step` per period on the
     devices' clock until ``duration_s`` (None: until Ctrl-C), then :func:`stop_servo`.
 
@@ -256,6 +263,8 @@ def run_servo(ctl: Any, profile: Any, *, duration_s: float | None = None, servo_
         warmup_s: cycles in the ``warmup_s`` seconds after the first cycle are not
             counted, nor is the first (benchmarks: the first cycle loads the compiled
             kernels, or compiles them after a change to the control code).
+        hooks: each is called after every step (:data:`CycleHook`: the command
+            channel).
 
     Raises:
         RobocraneError: ``servo_on`` while the drives have no valid position
@@ -293,6 +302,8 @@ def run_servo(ctl: Any, profile: Any, *, duration_s: float | None = None, servo_
             if on_cycle is not None:
                 on_cycle(t_start - t0)
             st = ctl.step()
+            for hook in hooks:
+                hook(ctl, st)
             now = clock.now()
             if now - last_print >= print_every_s:
                 last_print = now

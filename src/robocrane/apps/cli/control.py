@@ -90,7 +90,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 def _cmd_servo(args: argparse.Namespace) -> int:
     """Drop-in servo mode: the controller runs on whatever devices the profile names;
     the session is recorded (``--record FILE``, by default a dated file under
-    :func:`robocrane.apps.log.session_dir`; ``--no-record`` turns it off)."""
+    :func:`robocrane.apps.log.session_dir`; ``--no-record`` turns it off); commands reach
+    it at run time over its socket (``robocrane ctl``) and from the panel (``--panel``)."""
     import sys
 
     from robocrane import _io
@@ -99,6 +100,14 @@ def _cmd_servo(args: argparse.Namespace) -> int:
     checks.duration(args.duration)
     checks.number(args.print_every, "--print-every", Range(0.0, 3600.0, "s", lo_open=True))
     _crane, solver = _controller_args(args)
+    if args.panel:
+        from robocrane.apps.panel.process import check_panel_host
+
+        if args.no_socket:
+            from robocrane.apps.cli import UsageError
+
+            raise UsageError("--panel needs the command socket (drop --no-socket)")
+        check_panel_host(args.panel_host, args.panel_allow_remote)
     path = None
     if not args.no_record:
         from robocrane.apps.log import session_dir
@@ -113,6 +122,8 @@ def _cmd_servo(args: argparse.Namespace) -> int:
                                           can_channel=args.can_channel)
     rec = None
     run_ctl: Any = ctl
+    link = panel = None
+    hooks: list[Any] = []
     try:
         if path is not None:
             from robocrane.apps.log.meta import session_metadata
@@ -125,10 +136,26 @@ def _cmd_servo(args: argparse.Namespace) -> int:
             rec = SessionRecorder(path, ctl, kind="servo", metadata=meta, force=args.force)
             run_ctl = RecordedController(ctl, rec, source="servo")
             print(f"robocrane servo: recording the session to {path}", file=sys.stderr)
+        if not args.no_socket:
+            from robocrane.apps.channel import HostLink
+
+            link = HostLink(run_ctl, socket_path=args.socket, recorder=rec, raw_ctl=ctl)
+            hooks.append(link)
+            print(f"robocrane servo: commands on {link.socket_path} (robocrane ctl)",
+                  file=sys.stderr)
+        if args.panel and link is not None:
+            from robocrane.apps.panel.process import PanelProcess
+
+            panel = PanelProcess(link.socket_path or "", args.panel_host, args.port,
+                                 args.panel_allow_remote)
         return run_servo(run_ctl, profile, duration_s=args.duration, servo_on=args.servo_on,
                          print_every_s=args.print_every, json_lines=args.json,
-                         realtime=realtime)
+                         realtime=realtime, hooks=hooks)
     finally:
+        if panel is not None:
+            panel.close()
+        if link is not None:
+            link.close()
         if rec is not None:
             r = rec.close()
             print(f"robocrane servo: session log {r.path}: {r.cycles} cycles, "
@@ -205,6 +232,27 @@ def _cmd_friction(args: argparse.Namespace) -> int:
     return 0
 
 
+def add_channel_arguments(sp: Any, socket: bool = True) -> None:
+    """The run-time command channel's and the panel's options (servo, demo)."""
+    from robocrane.apps.panel.process import DEFAULT_PORT
+
+    if socket:
+        sp.add_argument("--socket", default=None, metavar="PATH",
+                        help="the command socket (default: servo.sock in the private "
+                             "runtime directory; robocrane ctl talks to it)")
+        sp.add_argument("--no-socket", action="store_true",
+                        help="no run-time command channel")
+    sp.add_argument("--panel", action="store_true",
+                    help="serve the operator's front panel (a web page, viser)")
+    sp.add_argument("--port", type=int, default=DEFAULT_PORT,
+                    help=f"the panel's port (default {DEFAULT_PORT})")
+    sp.add_argument("--panel-host", default="127.0.0.1", metavar="ADDR",
+                    help="the panel's address (default 127.0.0.1; use an SSH tunnel)")
+    sp.add_argument("--panel-allow-remote", action="store_true",
+                    help="let --panel-host be another address than loopback (the panel "
+                         "has no authentication: anyone who reaches it can steer the crane)")
+
+
 def register(sub: Any) -> None:
     """Add the controller's verbs to the ``robocrane`` command line."""
     from robocrane.control.solvers import DEFAULT_SOLVER
@@ -256,6 +304,7 @@ def register(sub: Any) -> None:
                             help="do not record the session")
             sp.add_argument("--force", action="store_true",
                             help="replace an existing --record file")
+            add_channel_arguments(sp)
         else:
             sp.add_argument("--write", action="store_true",
                             help="write the profile with the identified [calibration] to "
