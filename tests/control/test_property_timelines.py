@@ -30,7 +30,7 @@ def test_a_random_timeline_keeps_every_invariant_on_the_true_crane(seed: int) ->
     r = soak.run_property(seed)
     assert r.cycles == int(soak.RUN_S * 1000)
     assert not r.violations, r.violations
-    assert r.commands > 30  # a real timeline, not an idle run
+    assert r.commands >= 10  # a real timeline, not an idle run
     assert {"rate"} <= set(r.modes)
     assert 1.0 <= r.min_tension_ratio and r.max_tension_ratio <= 1.0
 

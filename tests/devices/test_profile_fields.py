@@ -50,8 +50,10 @@ def load(base: dict[str, Any], **tables: dict[str, Any]) -> Any:
     ({"estop": {"drives": [1, 1]}}, "estop.drives", "distinct"),
     ({"estop": {"source": "pushbutton"}}, "estop.source", "one of"),
     ({"operator": {"permutation": [1, 2, 3, 4, 5, 5]}}, "operator.permutation", "1..6"),
-    ({"operator": {"signs": [1, 1, 2, 1, 1, 1]}}, "operator.signs", "1 or -1"),
-    ({"operator": {"dead_zone": 1.5}}, "operator.dead_zone", "[0, 1)"),
+    ({"operator": {"signs": [1, 1, 2, 1, 1, 1]}}, "operator.signs", "plausible range [-1, 1]"),
+    ({"operator": {"dead_zone": 1.5}}, "operator.dead_zone", "plausible range [0, 1]"),
+    ({"operator": {"dead_zone": 1.0}}, "operator.dead_zone", "[0, 1)"),
+    ({"operator": {"signs": [1, 1, 0.5, 1, 1, 1]}}, "operator.signs", "1 or -1"),
     ({"operator": {"full_scale": [0, 1, 1, 1, 1, 1]}}, "operator.full_scale", "positive"),
     ({"operator": {"backend": "spacenavd", "socket": ""}}, "operator.socket", "spacenavd"),
 ])

@@ -19,7 +19,7 @@ def test_split_script() -> None:
     assert (3.0, "frame:platform") in commands and commands[-1] == (22.2, "stop")
     assert [t for t, _a, _b in steps] == sorted(t for t, _a, _b in steps)
     pressed = {t: b for t, _a, b in steps}
-    assert pressed[0.0] == [3] and pressed[0.05] == [] and pressed[12.5] == [6]
+    assert pressed[0.0] == [3] and pressed[0.05] == [] and pressed[13.5] == [6]
     held = {t: a for t, a, _b in steps}
     assert np.allclose(held[0.5], [-0.8, 0, 0, 0, 0, 0])
 

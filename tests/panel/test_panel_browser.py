@@ -142,9 +142,10 @@ def test_panel_in_a_real_browser(demo: dict[str, Any]) -> None:
         st = status()
         assert st["mode"] == "rate"
         assert np.allclose(st["pose_command_xyzrpy"], before, atol=1e-6)
-        # a feasible target, 10 cm along X and 3° about Z: previewed, confirmed, reached
+        # a feasible target, 10 cm along −X (towards the middle: the demo starts near the
+        # band's lower edge on cable 1) and 3° about Z: previewed, confirmed, reached
         x, y, z, rx, ry, rz = before
-        goal = [x + 0.10, y, z, rx, ry, rz + math.radians(3.0)]
+        goal = [x - 0.10, y, z, rx, ry, rz + math.radians(3.0)]
         target.fill(", ".join(f"{v:.4f}" for v in goal[:3])
                     + ", " + ", ".join(f"{math.degrees(v):.3f}" for v in goal[3:]))
         click("Preview target")

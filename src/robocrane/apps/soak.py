@@ -52,7 +52,7 @@ def kept(crane: Any, pose: Any, payload: float) -> bool:
     tension_band`), below the upper plane by its safety distance and clear of every
     obstacle by the clearance the controller keeps."""
     from robocrane.control.clearance import ClearanceModel
-    from robocrane.control.cycle import payload_inertia, tension_band
+    from robocrane.control.cycle import carried_band
     from robocrane.control.settings import ControllerSettings
 
     rep = crane.feasibility(pose, payload)
@@ -63,10 +63,7 @@ def kept(crane: Any, pose: Any, payload: float) -> bool:
         if ClearanceModel(crane).close_pairs(pose, grad, dist) and \
                 dist[0] < ControllerSettings().clearance_m:
             return False
-    masses = np.array([crane.platform.mass_kg, payload])
-    coms = np.vstack([crane.platform.com_m, np.zeros(3)])
-    inertias = np.stack([crane.platform.inertia_kg_m2, payload_inertia(crane, payload)])
-    lo, hi = tension_band(crane, pose, masses, coms, inertias)
+    lo, hi = carried_band(crane, pose, payload)
     return bool(np.all(rep.tensions >= lo) and np.all(rep.tensions <= hi))
 
 

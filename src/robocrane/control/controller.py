@@ -43,7 +43,7 @@ from numpy.typing import NDArray
 from robocrane.control.core import decide, sense, supervise
 from robocrane.control.core.qp import STATUS_NAMES
 from robocrane.control.core.shape import PROFILE_ERROR
-from robocrane.control.cycle import Cycle, payload_half_extents
+from robocrane.control.cycle import Cycle, band_problems, payload_half_extents
 from robocrane.control.modes import (
     FRAME_BASE_ALIGNED,
     FRAME_NAMES,
@@ -347,15 +347,7 @@ class Controller:
         problems = rep.problems()
         if not problems:
             lo, hi = self.cycle.tension_band(pose)
-            t = rep.tensions
-            k = int(np.argmin(t - lo))
-            if t[k] < lo[k]:
-                problems.append(f"cable {k + 1}'s tension {t[k]:.0f} N is below the "
-                                f"{lo[k]:.0f} N the controller keeps there")
-            k = int(np.argmax(t - hi))
-            if t[k] > hi[k]:
-                problems.append(f"cable {k + 1}'s tension {t[k]:.0f} N is above the "
-                                f"{hi[k]:.0f} N the controller keeps there")
+            problems += band_problems(rep.tensions, lo, hi)
         return "; ".join(problems)
 
     # -- the cycle ---------------------------------------------------------------
@@ -411,7 +403,7 @@ class Controller:
         # supervise: the sensors against the model (while the platform is under control)
         mode = self.mode.mode
         if mode.moves:
-            sup = c.supervise(ds.saturated, mode.path == "setpoint",
+            sup = c.supervise(ds.saturated, ds.feedback_seq, mode.path == "setpoint",
                               self.settings.output != "torque")
             if sup:
                 # a drive whose encoder cannot be trusted cannot halt along a profile (its

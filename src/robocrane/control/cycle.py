@@ -237,11 +237,13 @@ class Cycle:
         """Forward kinematics of the measured lengths; whether the estimate was accepted."""
         return bool(self._estimate_stage(self.pack.array))
 
-    def supervise(self, saturated: Any, setpoint: bool, drives_follow: bool) -> int:
+    def supervise(self, saturated: Any, feedback_seq: Any, setpoint: bool,
+                  drives_follow: bool) -> int:
         """The sensors against the model (``saturated``: the drives' torque-at-limit
-        flags; ``setpoint``: the set-point path is active; ``drives_follow``: the drives'
-        own loops follow the set-points); returns the ``SUP_*`` code."""
-        return int(self._supervise_stage(self.pack.array, saturated, setpoint,
+        flags; ``feedback_seq``: their position-sample counters; ``setpoint``: the
+        set-point path is active; ``drives_follow``: the drives' own loops follow the
+        set-points); returns the ``SUP_*`` code."""
+        return int(self._supervise_stage(self.pack.array, saturated, feedback_seq, setpoint,
                                          drives_follow))
 
     def supervision_reason(self, code: int) -> str:
@@ -424,6 +426,32 @@ def tension_band(crane: Crane, pose: FloatArray, masses: FloatArray, coms: Float
     return lo + dyn, hi - dyn
 
 
+def carried_band(crane: Crane, pose: FloatArray, payload_mass: float,
+                 payload_com: Any = (0.0, 0.0, 0.0)) -> tuple[FloatArray, FloatArray]:
+    """:func:`tension_band` for the platform carrying ``payload_mass`` at ``payload_com``
+    (in {P}; its inertia :func:`payload_inertia`), as the controller carries it."""
+    masses = np.array([crane.platform.mass_kg, payload_mass], dtype=np.float64)
+    coms = np.vstack([crane.platform.com_m, np.asarray(payload_com, dtype=np.float64)])
+    inertias = np.stack([np.asarray(crane.platform.inertia_kg_m2, dtype=np.float64),
+                         payload_inertia(crane, payload_mass)])
+    return tension_band(crane, pose, masses, coms, inertias)
+
+
+def band_problems(tensions: FloatArray, lo: FloatArray, hi: FloatArray) -> list[str]:
+    """The cables whose ``tensions`` leave the band ``[lo, hi]`` the controller keeps
+    (:func:`tension_band`), the worst one each way, named."""
+    out = []
+    k = int(np.argmin(tensions - lo))
+    if tensions[k] < lo[k]:
+        out.append(f"cable {k + 1}'s tension {tensions[k]:.0f} N is below the "
+                   f"{lo[k]:.0f} N the controller keeps there")
+    k = int(np.argmax(tensions - hi))
+    if tensions[k] > hi[k]:
+        out.append(f"cable {k + 1}'s tension {tensions[k]:.0f} N is above the "
+                   f"{hi[k]:.0f} N the controller keeps there")
+    return out
+
+
 def payload_inertia(crane: Crane, payload_mass: float) -> FloatArray:
     """The payload's inertia about its centre of mass [kg·m²]: the model's, scaled with
     the mass carried (the model's payload shape, heavier or lighter)."""
@@ -447,5 +475,5 @@ def payload_half_extents(payload_size: Any) -> FloatArray | None:
     return half
 
 
-__all__ = ["FK_MAX_ITERATIONS", "FK_TOL_M", "Cycle", "payload_half_extents",
-           "payload_inertia", "tension_band"]
+__all__ = ["FK_MAX_ITERATIONS", "FK_TOL_M", "Cycle", "band_problems", "carried_band",
+           "payload_half_extents", "payload_inertia", "tension_band"]

@@ -8,8 +8,9 @@ structure matrix, and each body–obstacle pair closer than the clearance the QP
 :func:`check_path` samples the straight move from one pose to another and names the
 first place it would run into a limit (the QP would stop the move there).
 
-These are the controller's own checks (``Controller.unreachable`` is the tension and
-plane part) with the obstacle clearance added, which the controller leaves to its QP.
+These are the controller's own checks (``Controller.unreachable`` is the tension, band
+and plane part: the same :func:`~robocrane.control.cycle.band_problems`) with the
+obstacle clearance added, which the controller leaves to its QP.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from robocrane.control.cycle import band_problems, carried_band
 from robocrane.poses import exp_so3, integrate_twist, log_so3, pose_from_xyzrpy
 
 FloatArray = NDArray[np.float64]
@@ -81,6 +83,9 @@ def check_pose(crane: Any, pose: FloatArray, payload_mass: float,
     out.tensions = np.asarray(rep.tensions, dtype=np.float64)
     out.margins = np.asarray(rep.margins, dtype=np.float64)
     out.problems.extend(rep.problems())
+    if not out.problems:  # within the limits: within the band the controller keeps?
+        lo, hi = carried_band(crane, pose, payload_mass, payload_com)
+        out.problems.extend(band_problems(out.tensions, lo, hi))
     if clearance is not None and getattr(clearance, "obstacles", None):
         grad = np.zeros((CLEARANCE_ROWS, 6))
         dist = np.zeros(CLEARANCE_ROWS)
