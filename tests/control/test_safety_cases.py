@@ -178,3 +178,68 @@ def test_7_an_estimate_that_fails_latches_the_stale_estimate_fault(large: Crane)
                           (0.6, "clear-fault", ["encoder-drift", 0])], duration_s=0.8,
                   payload_mass=100.0)
     assert _first_fault(tr) is not None  # under control the supervision stops it too
+
+
+class _LateBus:
+    """The simulated drives behind a bus that delivers a new position sample only every
+    ``every``-th cycle (the others repeat the last one, their sample counter unchanged):
+    what a loaded host's CAN receive thread does."""
+
+    def __init__(self, drives, every: int) -> None:  # type: ignore[no-untyped-def]
+        self._d, self._every, self._k = drives, every, 0
+        self._last = np.zeros(6, dtype=np.int64)
+        self._seq = 0
+
+    def __getattr__(self, name: str):  # type: ignore[no-untyped-def]
+        return getattr(self._d, name)
+
+    def read_counts(self, out):  # type: ignore[no-untyped-def]
+        if self._k % self._every == 0:
+            self._d.read_counts(self._last)
+            self._seq += 1
+        self._k += 1
+        out[:] = self._last
+        return out
+
+    def status(self, out=None):  # type: ignore[no-untyped-def]
+        st = self._d.status(out)
+        st.feedback_seq[:] = self._seq
+        return st
+
+
+@pytest.fixture(scope="module")
+def no_cells(tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyped-def]
+    """hw/sim.toml without load cells (the stuck-encoder check then counts alone)."""
+    from ..conftest import ROOT
+
+    text = (ROOT / "hw" / "sim.toml").read_text()
+    text = text.replace("load_cell_channels = [1, 2, 3, 4, 5, 6]", "load_cell_channels = []")
+    path = tmp_path_factory.mktemp("hw") / "sim-no-cells.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("stuck", [False, True])
+def test_late_position_samples_are_no_stuck_encoder_and_a_stuck_one_still_is(
+        large: Crane, no_cells, stuck: bool) -> None:  # type: ignore[no-untyped-def]
+    """Without load cells, at full speed, with a new position sample only every 16 ms
+    (a loaded host's bus), the set-point runs ~50 counts ahead of a still count between
+    two samples: that is no stuck encoder (it was, at 0.48 s). A stuck encoder behind the
+    same bus is still caught, one sample period later than with a sample every cycle."""
+    def hook(ctl) -> None:  # type: ignore[no-untyped-def]
+        ctl.devices.drives = _LateBus(ctl.devices.drives, 16)
+
+    tl = [(0, "button", "servo"), (0, "button", "rate:1.0"),
+          (0.1, "input", [1.0, 0, 0.3, 0, 0, 0.5])]
+    if stuck:
+        tl.append((0.6, "fault", ["encoder-stuck", 0]))
+    tr = simulate(large, tl, duration_s=1.5, payload_mass=200.0, on_controller=hook,
+                  hw=no_cells)
+    k = _first_fault(tr)
+    if not stuck:
+        assert k is None, tr.status.fault[k]
+        assert np.linalg.norm(tr.pose[-1, :3, 3] - tr.pose[0, :3, 3]) > 0.05  # it moved
+    else:
+        assert k is not None and "cable 1's encoder is not counting" in tr.status.fault[k]
+        assert tr.t[k] - 0.6 <= 0.011 + 0.016  # (0.011 s with a sample every cycle)
+        assert tr.tensions[k:].max() <= large.cables.t_max_n

@@ -1645,6 +1645,7 @@ class CanopenDrives:
                 st.saturated[i] = on and bool(sw & SW_INTERNAL_LIMIT)
                 st.brake_applied[i] = not on
                 st.following_error_counts[i] = ax.ferr / ax.upc
+                st.feedback_seq[i] = ax.seq1
         return st
 
     # ---------------------------------------------------------------- extras

@@ -161,6 +161,10 @@ class DriveStatus:
         saturated: the motor torque was at its limit in the last servo cycle.
         brake_applied: the fail-safe brake holds the drum.
         following_error_counts: reference minus measured position [counts].
+        feedback_seq: position samples received from each drive so far (a counter;
+            unchanged means :meth:`WinchDrives.read_counts` had no new sample — a
+            late bus frame, not a drum at rest); −1 (the default): not reported, every
+            reading is a new sample.
     """
 
     t_s: float = 0.0
@@ -178,6 +182,9 @@ class DriveStatus:
     saturated: BoolArray = field(default_factory=lambda: np.zeros(N_DRIVES, dtype=np.bool_))
     brake_applied: BoolArray = field(default_factory=lambda: np.ones(N_DRIVES, dtype=np.bool_))
     following_error_counts: FloatArray = field(default_factory=lambda: np.zeros(N_DRIVES))
+    feedback_seq: NDArray[np.int64] = field(
+        default_factory=lambda: np.full(N_DRIVES, -1, dtype=np.int64)
+    )
 
     @property
     def faulted(self) -> BoolArray:

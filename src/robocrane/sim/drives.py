@@ -209,6 +209,7 @@ class SimWinchDrives:
         if st is not self._status_out or not self._same_arrays(st):
             self._bind_status(st)
         self._status_at(self._meta, self._status_addr)
+        st.feedback_seq[:] = -1  # (the boards' counters are read fresh every time)
         return st
 
     def _same_arrays(self, st: DriveStatus) -> bool:

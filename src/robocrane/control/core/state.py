@@ -212,6 +212,8 @@ SUPERVISION = record(
     ("prev_counts", I8, (6,)),
     ("prev_setpoint", F8, (6,)),
     ("stuck_acc", F8, (6,)),              # counts commanded since the last count
+    ("stuck_pending", F8, (6,)),          # ... not yet confirmed by a new sample
+    ("prev_seq", I8, (6,)),               # the drives' position-sample counters
     ("div_n", I8, (6,)),
     ("sat_n", I8, (6,)),
     ("slack_n", I8, (6,)),

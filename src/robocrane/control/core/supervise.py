@@ -15,7 +15,8 @@ code                 when
 ``STUCK``            a cable's set-point moved on by ``stuck_counts`` encoder counts
                      (net, in one direction, away from the measured length: catching up
                      with a drum that ran ahead does not count) without its encoder
-                     counting once, while its load cell is ``stuck_tension_n`` off
+                     counting once in a new position sample (a late bus frame is no
+                     evidence: ``DriveStatus.feedback_seq``), while its load cell is ``stuck_tension_n`` off
                      the model's tension (the drum turned
                      unseen: a stuck or slipping roller, not a drum that
                      friction holds for a few counts); without load cells, four times
@@ -96,7 +97,7 @@ def _fail(sup, code, cable, a, b):  # pragma: no cover - compiled
 
 
 @kernel(error_model="python")
-def supervise_into(model, p, meas, est, cmd, sup, ws, saturated, setpoint,
+def supervise_into(model, p, meas, est, cmd, sup, ws, saturated, feedback_seq, setpoint,
                    drives_follow):  # pragma: no cover - compiled
     """One cycle of the checks (module docstring); returns the first failed check's
     code (``SUP_*``) with ``sup.cable`` and ``sup.value_a``/``value_b`` for the message,
@@ -104,7 +105,9 @@ def supervise_into(model, p, meas, est, cmd, sup, ws, saturated, setpoint,
     set-point path is active (not the torque path); ``drives_follow``: the drives' own
     loops follow the set-points (position or velocity output — the stuck-encoder
     check; under the controller's own torque output winch friction may hold a drum
-    while its set-point creeps)."""
+    while its set-point creeps); ``feedback_seq``: each drive's count of position
+    samples received (a count that did not move is news only in a new sample: a
+    late bus frame is not a stuck encoder)."""
     dt = p.dt_s
     sup.cycles += 1
     cells = p.n_cells == 6
@@ -115,12 +118,19 @@ def supervise_into(model, p, meas, est, cmd, sup, ws, saturated, setpoint,
         moved = (cmd.lengths[i] - sup.prev_setpoint[i]) * model.counts_per_m[i]
         sup.prev_setpoint[i] = cmd.lengths[i]
         gap = cmd.lengths[i] - meas.lengths[i]
+        fresh = feedback_seq[i] < 0 or feedback_seq[i] != sup.prev_seq[i]
+        sup.prev_seq[i] = feedback_seq[i]
         if meas.counts[i] != sup.prev_counts[i] or not (setpoint and drives_follow):
             sup.stuck_acc[i] = 0.0
-        elif gap * moved > 0.0:
-            # the set-point moving away from the still count (one catching up with a
-            # drum that ran ahead of it is no sign of a stuck encoder)
-            sup.stuck_acc[i] += moved
+            sup.stuck_pending[i] = 0.0
+        else:
+            if gap * moved > 0.0:
+                # the set-point moving away from the still count (one catching up with
+                # a drum that ran ahead of it is no sign of a stuck encoder)
+                sup.stuck_pending[i] += moved
+            if fresh:  # a new sample with the same count: the motion went unseen
+                sup.stuck_acc[i] += sup.stuck_pending[i]
+                sup.stuck_pending[i] = 0.0
         sup.prev_counts[i] = meas.counts[i]
         off = abs(cmd.lengths[i] - meas.lengths[i])
         sup.div_n[i] = sup.div_n[i] + 1 if setpoint and off > p.divergence_m else 0
@@ -209,11 +219,12 @@ def supervise_into(model, p, meas, est, cmd, sup, ws, saturated, setpoint,
 
 
 @kernel(error_model="python")
-def supervise_stage(state, saturated, setpoint, drives_follow):  # pragma: no cover
+def supervise_stage(state, saturated, feedback_seq, setpoint,
+                    drives_follow):  # pragma: no cover
     """:func:`supervise_into` on the packed state."""
     s = state[0]
     return supervise_into(s.model, s.settings.sup, s.meas, s.est, s.cmd, s.sup, s.ws.sup,
-                          saturated, setpoint, drives_follow)
+                          saturated, feedback_seq, setpoint, drives_follow)
 
 
 @kernel(error_model="python")
@@ -226,6 +237,7 @@ def reset_tracking(state):  # pragma: no cover - compiled
         sup.prev_counts[i] = s.meas.counts[i]
         sup.prev_setpoint[i] = s.cmd.lengths[i]
         sup.stuck_acc[i] = 0.0
+        sup.stuck_pending[i] = 0.0
         sup.div_n[i] = 0
 
 
