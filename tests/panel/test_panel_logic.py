@@ -149,15 +149,18 @@ def test_path_and_ahead(large: Any) -> None:
     from robocrane.control.clearance import ClearanceModel
 
     cl = ClearanceModel(large, None, np.zeros(3), every=1)
-    a = pose_from_xyzrpy(-0.8, -0.3, 4.5)
-    b = pose_from_xyzrpy(1.6, -0.3, 4.5)  # straight through the work table's space?
+    a = pose_from_xyzrpy(-0.6, -0.3, 4.5)
+    b = pose_from_xyzrpy(1.4, -0.3, 4.5)  # straight through the work table's space?
     mid = interpolate(a, b, 0.5)
     assert mid[:3, 3] == pytest.approx([0.4, -0.3, 4.5])
-    assert check_path(large, a, pose_from_xyzrpy(-0.7, -0.3, 4.5), 150.0, (0, 0, 0), cl,
+    assert check_path(large, a, pose_from_xyzrpy(-0.5, -0.3, 4.5), 150.0, (0, 0, 0), cl,
                       0.05) == []
+    # (farther out, cable 2 leaves the band the controller keeps: named on the way)
+    out = check_path(large, a, pose_from_xyzrpy(-0.9, -0.3, 4.5), 150.0, (0, 0, 0), cl, 0.05)
+    assert out and "cable 2's tension" in out[0] and "the controller keeps" in out[0]
     low = pose_from_xyzrpy(0.6, -0.3, 4.75)
     under = check_path(large, pose_from_xyzrpy(-0.6, -0.3, 4.75), low, 150.0, (0, 0, 0),
                        cl, 0.05)
     assert all(p.startswith("on the way") for p in under)
     ahead = extrapolate(a, np.array([0.1, 0, 0, 0, 0, 0]), 1.0)
-    assert ahead[0, 3] == pytest.approx(-0.7)
+    assert ahead[0, 3] == pytest.approx(-0.5)
