@@ -39,7 +39,8 @@ def test_a_random_timeline_keeps_every_invariant_on_the_true_crane(seed: int) ->
 #: stale input: ``operator_timeout_s`` plus a cycle)
 LATENCY_S = {"cable-slack": 0.1, "encoder-stuck": 0.1, "encoder-jump": 0.01,
              "encoder-drift": 0.05, "drive-fault": 0.01, "load-cell-nan": 0.01,
-             "over-tension": 0.1, "stale-input": 0.26}
+             "over-tension": 0.0011, "stale-input": 0.26}
+"""(an over-tension: from the first true tension above ``t_max``, within one cycle)"""
 
 
 @pytest.mark.parametrize("kind", soak.FAULT_KINDS)

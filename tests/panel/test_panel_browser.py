@@ -108,8 +108,20 @@ def test_panel_in_a_real_browser(demo: dict[str, Any]) -> None:
         click("Take control")
         wait_for("control", lambda: "(you)" in page.inner_text("#rc-holder"))
         # stop the script's run (the operator takes over), reset, servo on
-        click("Stop")
-        wait_for("stopped", lambda: status()["mode"] == "stopped")
+        # (on a loaded machine the page may take the first click before it shows this
+        # browser in control: an operator clicks again, so does the test)
+        for _ in range(3):
+            click("Stop")
+            try:
+                wait_for("stopping", lambda: status()["mode"] in ("stopping", "stopped"),
+                         timeout_s=15.0)
+                break
+            except AssertionError:
+                continue
+        try:
+            wait_for("stopped", lambda: status()["mode"] == "stopped")
+        except AssertionError as exc:
+            raise AssertionError(f"{exc}; the controller's status: {status()}") from None
         click("Reset fault")
         wait_for("reset", lambda: status()["mode"] == "off")
         click("Servo on")

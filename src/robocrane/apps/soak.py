@@ -212,6 +212,8 @@ class DrillResult:
     injected_s: float
     detected: bool
     latency_s: float
+    """From the injection (an over-tension: from the first true tension above ``t_max``,
+    zero when it was caught before one)."""
     reason: str
     travel_after_m: float
     max_tension_after_n: float
@@ -272,8 +274,12 @@ def run_drill(seed: int, kind: str, duration_s: float = 3.0) -> DrillResult:
         reason = tr.status.fault[hit[0]] if len(hit) else ""
     detected = bool(len(hit))
     k = int(hit[0]) if detected else len(tr.t) - 1
+    t_ref = t_inj
+    if kind == "over-tension":  # (the pull grows: from the first true tension above t_max)
+        over = np.flatnonzero(after & (tr.tensions.max(axis=1) > crane.cables.t_max_n))
+        t_ref = float(tr.t[over[0]]) if len(over) and over[0] < k else float(tr.t[k])
     travel = float(np.linalg.norm(tr.pose[k:, :3, 3] - tr.pose[k, :3, 3], axis=1).max())
-    return DrillResult(seed, name, kind, t_inj, detected, float(tr.t[k] - t_inj), reason,
+    return DrillResult(seed, name, kind, t_inj, detected, float(tr.t[k] - t_ref), reason,
                        travel, float(tr.tensions[k:].max()), crane.cables.t_max_n,
                        enabled[0] if enabled else -1, time.perf_counter() - t0)
 

@@ -136,6 +136,9 @@ def _cmd_servo(args: argparse.Namespace) -> int:
             rec = SessionRecorder(path, ctl, kind="servo", metadata=meta, force=args.force)
             run_ctl = RecordedController(ctl, rec, source="servo")
             print(f"robocrane servo: recording the session to {path}", file=sys.stderr)
+        problem = getattr(ctl.devices, "reference_problem", "")
+        if problem and args.servo_on:  # (one line, before the channel opens)
+            raise RobocraneError(f"servo-on refused: {problem}")
         if not args.no_socket:
             from robocrane.apps.channel import HostLink
 

@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 from typing import Any
 
 from robocrane.errors import RobocraneError
@@ -49,6 +48,7 @@ def _cmd_soak(args: argparse.Namespace) -> int:
     from robocrane import _io
     from robocrane.apps import soak
     from robocrane.apps.cli import checks
+    from robocrane.progress import progress_bar
 
     if not 0 <= args.runs <= MAX_RUNS:
         raise RobocraneError(f"N: between 0 and {MAX_RUNS} runs")
@@ -66,13 +66,21 @@ def _cmd_soak(args: argparse.Namespace) -> int:
     if args.only is not None:
         results = [soak.run_property(args.only, duration)]
     else:
-        results = soak.soak(args.runs, seed=args.seed, duration_s=duration, jobs=args.jobs,
-                            progress=_Dots(args.runs))
+        bar = progress_bar(args.runs, unit="runs", desc="soak")
+        try:
+            results = soak.soak(args.runs, seed=args.seed, duration_s=duration,
+                                jobs=args.jobs, progress=bar.update)
+        finally:
+            bar.close()
     print(soak.property_table(results))
     drilled = []
     if args.drills:
-        drilled = soak.drills(args.drills, seed=args.seed, jobs=args.jobs,
-                              progress=_Dots(args.drills * len(soak.FAULT_KINDS)))
+        bar = progress_bar(args.drills * len(soak.FAULT_KINDS), unit="drills", desc="drills")
+        try:
+            drilled = soak.drills(args.drills, seed=args.seed, jobs=args.jobs,
+                                  progress=bar.update)
+        finally:
+            bar.close()
         print(soak.drill_table(drilled))
     if args.json:
         _io.write_text(args.json, json.dumps({"runs": soak.as_dicts(results),
@@ -88,17 +96,3 @@ def _cmd_soak(args: argparse.Namespace) -> int:
         return 1
     print(f"ok: {len(results)} runs, {len(drilled)} drills")
     return 0
-
-
-class _Dots:
-    """A progress line on a terminal (nothing when stderr is not one)."""
-
-    def __init__(self, total: int) -> None:
-        self.total, self.done = total, 0
-        self.tty = sys.stderr.isatty()
-
-    def __call__(self) -> None:
-        self.done += 1
-        if self.tty:
-            end = "\n" if self.done == self.total else ""
-            print(f"\r{self.done}/{self.total}", end=end, file=sys.stderr, flush=True)

@@ -16,8 +16,8 @@ code                 when
                      (net, in one direction, away from the measured length: catching up
                      with a drum that ran ahead does not count) without its encoder
                      counting once in a new position sample (a late bus frame is no
-                     evidence: ``DriveStatus.feedback_seq``), while its load cell is ``stuck_tension_n`` off
-                     the model's tension (the drum turned
+                     evidence: ``DriveStatus.feedback_seq``), while its load cell is
+                     ``stuck_tension_n`` off the model's tension (the drum turned
                      unseen: a stuck or slipping roller, not a drum that
                      friction holds for a few counts); without load cells, four times
                      as many counts
