@@ -77,7 +77,8 @@ def summarise(parts: list[dict[str, Any]]) -> dict[str, Any]:
             "period_max_us": float(period.max()),
             "step_median_us": float(np.median(step)),
             "step_p99_us": float(np.percentile(step, 99)),
-            "overruns": sum(p["overruns"] for p in parts)}
+            "overruns": sum(p["overruns"] for p in parts),
+            "skipped": sum(p.get("skipped", 0) for p in parts)}
 
 
 def motion_script(duration_s: float) -> list[tuple[float, str, Any]]:
@@ -131,13 +132,23 @@ def watch(url: str, socket_path: str, seconds: float) -> int:
     return 0
 
 
+def _others(cpu: int | None) -> set[int] | None:
+    """Every CPU this process may use but ``cpu`` (None: no pinning)."""
+    if cpu is None:
+        return None
+    rest = set(os.sched_getaffinity(0)) - {cpu}
+    return rest or None
+
+
 def run(duration_s: float, panel: bool, port: int, warmup_s: float,
-        browser: bool = True) -> dict[str, Any]:
-    """One run (see the module docstring): its samples after ``warmup_s``."""
+        browser: bool = True, cpu: int | None = None) -> dict[str, Any]:
+    """One run (see the module docstring): its samples after ``warmup_s``. ``cpu``: the
+    loop pinned to that CPU (``robocrane servo --cpu``), the panel and the browser kept
+    off it."""
     from robocrane.apps.channel import HostLink
     from robocrane.apps.panel.live import realtime_controller, restart_script_clock
     from robocrane.apps.panel.process import PanelProcess
-    from robocrane.apps.servo import run_servo
+    from robocrane.apps.servo import LoopStats, RealtimeOptions, run_servo
     from robocrane.model import load_crane
 
     crane = load_crane("nist-large")
@@ -156,13 +167,20 @@ def run(duration_s: float, panel: bool, port: int, warmup_s: float,
             link = HostLink(ctl, socket_path=Path(rundir) / "servo.sock")
             hooks.append(link)
             proc = PanelProcess(link.socket_path or "", "127.0.0.1", port)
+            others = _others(cpu)
+            if others is not None:
+                os.sched_setaffinity(proc.proc.pid, others)
             watcher = subprocess.Popen(
                 [sys.executable, "-m", "robocrane.apps.panel.bench", "--watch",
                  f"http://127.0.0.1:{port}/" if browser else "", "--socket",
-                 str(link.socket_path), "--duration", str(total + 60.0)])
+                 str(link.socket_path), "--duration", str(total + 60.0)],
+                preexec_fn=None if others is None else
+                (lambda: os.sched_setaffinity(0, others)))  # (chromium inherits it)
         hooks.append(probe)
         restart_script_clock(clock, sim, scripted)
-        run_servo(ctl, profile, duration_s=total, print_every_s=1e9, hooks=hooks)
+        stats: list[LoopStats] = []
+        run_servo(ctl, profile, duration_s=total, print_every_s=1e9, hooks=hooks,
+                  realtime=RealtimeOptions(cpu=cpu), stats_out=stats, warmup_s=warmup_s)
     finally:
         if watcher is not None:
             watcher.kill()
@@ -171,7 +189,12 @@ def run(duration_s: float, panel: bool, port: int, warmup_s: float,
             proc.close()
         if link is not None:
             link.close()
-    return probe.samples(warmup_s)
+    out = probe.samples(warmup_s)
+    # (the loop's own count: it resumes on its period grid after falling behind, which a
+    # grid fitted to the cycle index would count as every later cycle late)
+    out["overruns"] = stats[0].overruns if stats else out["overruns"]
+    out["skipped"] = stats[0].skipped if stats else 0
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -185,6 +208,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--warmup", type=float, default=20.0, metavar="S",
                    help="left out at the start of each run (panel and browser starting) [s]")
     p.add_argument("--port", type=int, default=8097)
+    p.add_argument("--cpu", type=int, default=None,
+                   help="pin the control loop to this CPU and keep the panel and the browser "
+                        "off it (as robocrane servo --cpu on a crane's PC)")
     p.add_argument("--json", action="store_true")
     p.add_argument("--no-browser", action="store_true",
                    help="the panel without a browser (what the panel process itself costs)")
@@ -202,7 +228,7 @@ def main(argv: list[str] | None = None) -> int:
         for name, with_panel in (("without panel", False), (second, True)):
             print(f"round {r + 1}/{rounds}: {name}, {each:g} s …", file=sys.stderr, flush=True)
             parts[name].append(run(each, with_panel, args.port, args.warmup,
-                                   browser=not args.no_browser))
+                                   browser=not args.no_browser, cpu=args.cpu))
             loads.append(os.getloadavg()[0])
     rows = {name: summarise(v) for name, v in parts.items()}
     base = rows["without panel"]
@@ -212,14 +238,14 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps({"runs": rows, "p99_ratio": ratio, "load_1min": loads}))
         return 0
     head = (f"{'run':22s} {'cycles':>8s} {'period med':>10s} {'p99':>9s} {'max':>10s} "
-            f"{'step med':>9s} {'step p99':>9s} {'overruns':>9s}")
+            f"{'step med':>9s} {'step p99':>9s} {'overruns':>9s} {'skipped':>8s}")
     print(head)
     print("-" * len(head))
     for name, row in rows.items():
         print(f"{name:22s} {row['cycles']:8d} {row['period_median_us']:8.0f}us "
               f"{row['period_p99_us']:7.0f}us {row['period_max_us']:8.0f}us "
               f"{row['step_median_us']:7.0f}us {row['step_p99_us']:7.0f}us "
-              f"{row['overruns']:9d}")
+              f"{row['overruns']:9d} {row['skipped']:8d}")
     print(f"period p99 with / without the panel: {ratio:.2f} (target <= 1.2); overruns "
           f"added: {pan['overruns'] - base['overruns']}; {rounds} rounds alternated; 1-min "
           f"load average {min(loads):.1f}..{max(loads):.1f}")
