@@ -293,43 +293,40 @@ def _drill_job(args: tuple[int, str, float]) -> DrillResult:
     return run_drill(*args)
 
 
-def soak(n: int, *, seed: int = 0, duration_s: float = RUN_S, jobs: int | None = None,
-         progress: Any = None) -> list[PropertyResult]:
-    """``n`` property runs with seeds ``seed .. seed + n − 1`` over ``jobs`` processes."""
+def _map(job: Any, todo: list[Any], jobs: int | None, progress: Any) -> list[Any]:
+    """``job`` over ``todo`` in order, on ``jobs`` spawned processes (in this one when 1),
+    ``progress()`` after each."""
     jobs = jobs or os.cpu_count() or 1
-    todo = [(seed + i, duration_s) for i in range(n)]
+    out = []
     if jobs == 1:
-        out = []
-        for a in todo:
-            out.append(run_property(*a))
-            if progress:
-                progress()
-        return out
-    import multiprocessing
+        results: Any = map(job, todo)
+    else:
+        import multiprocessing
 
-    with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-        out = []
-        for r in pool.map(_property_job, todo):
+        pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"))
+        results = pool.map(job, todo)
+    try:
+        for r in results:
             out.append(r)
             if progress:
                 progress()
-        return out
+    finally:
+        if jobs != 1:
+            pool.shutdown(cancel_futures=True)
+    return out
+
+
+def soak(n: int, *, seed: int = 0, duration_s: float = RUN_S, jobs: int | None = None,
+         progress: Any = None) -> list[PropertyResult]:
+    """``n`` property runs with seeds ``seed .. seed + n − 1`` over ``jobs`` processes."""
+    return _map(_property_job, [(seed + i, duration_s) for i in range(n)], jobs, progress)
 
 
 def drills(n: int, *, seed: int = 0, kinds: tuple[str, ...] = FAULT_KINDS,
            jobs: int | None = None, progress: Any = None) -> list[DrillResult]:
     """``n`` drills of every fault class."""
-    jobs = jobs or os.cpu_count() or 1
-    todo = [(seed + i, kind, 3.0) for kind in kinds for i in range(n)]
-    import multiprocessing
-
-    with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-        out = []
-        for r in pool.map(_drill_job, todo):
-            out.append(r)
-            if progress:
-                progress()
-        return out
+    return _map(_drill_job, [(seed + i, kind, 3.0) for kind in kinds for i in range(n)],
+                jobs, progress)
 
 
 def property_table(results: list[PropertyResult]) -> str:
