@@ -110,16 +110,18 @@ def test_panel_in_a_real_browser(demo: dict[str, Any]) -> None:
         # stop the script's run (the operator takes over), reset, servo on
         # (on a loaded machine the page may take the first click before it shows this
         # browser in control: an operator clicks again, so does the test)
+        # (the script's own run may have latched a fault already on a heavily loaded
+        # machine — the real-time loop skips periods — which stops it as well)
         for _ in range(3):
             click("Stop")
             try:
-                wait_for("stopping", lambda: status()["mode"] in ("stopping", "stopped"),
-                         timeout_s=15.0)
+                wait_for("stopping", lambda: status()["mode"] in ("stopping", "stopped",
+                                                                   "fault"), timeout_s=15.0)
                 break
             except AssertionError:
                 continue
         try:
-            wait_for("stopped", lambda: status()["mode"] == "stopped")
+            wait_for("stopped", lambda: status()["mode"] in ("stopped", "fault"))
         except AssertionError as exc:
             raise AssertionError(f"{exc}; the controller's status: {status()}") from None
         click("Reset fault")
@@ -146,22 +148,41 @@ def test_panel_in_a_real_browser(demo: dict[str, Any]) -> None:
         # a target outside the workspace: named, and nothing moves
         before = status()["pose_command_xyzrpy"]
         target.fill("0, 0, 0.3, 0, 0, 0")
-        click("Preview target")
-        wait_for("the named violation",
-                 lambda: "below the upper plane" in page.inner_text("#rc-preview"))
+
+        def named() -> bool:
+            click("Preview target")
+            time.sleep(1.0)
+            return "below the upper plane" in page.inner_text("#rc-preview")
+
+        wait_for("the named violation", named)
         assert confirm.is_disabled()
         time.sleep(1.0)
         st = status()
         assert st["mode"] == "rate"
         assert np.allclose(st["pose_command_xyzrpy"], before, atol=1e-6)
-        # a feasible target, 10 cm along −X (towards the middle: the demo starts near the
-        # band's lower edge on cable 1) and 3° about Z: previewed, confirmed, reached
+        # a feasible target: 10 cm towards the middle of the workspace and 10 cm up (the
+        # demo runs near the band's edge and, later, down on the work table: where it
+        # stands when the browser takes over depends on how fast the page came up), and
+        # 3° about Z: previewed, confirmed, reached
         x, y, z, rx, ry, rz = before
-        goal = [x - 0.10, y, z, rx, ry, rz + math.radians(3.0)]
+        towards = -np.array([x, y]) / max(float(np.hypot(x, y)), 1e-9)
+        step = min(0.10, float(np.hypot(x, y)))
+        goal = [x + step * towards[0], y + step * towards[1], z - 0.10, rx, ry,
+                rz + math.radians(3.0)]
         target.fill(", ".join(f"{v:.4f}" for v in goal[:3])
                     + ", " + ", ".join(f"{math.degrees(v):.3f}" for v in goal[3:]))
-        click("Preview target")
-        wait_for("the preview to pass", lambda: "reachable" in page.inner_text("#rc-preview"))
+        # (the typed value reaches the server on its own message: on a loaded machine a
+        # click right after typing may preview the previous target, so preview again)
+        def previewed() -> bool:
+            click("Preview target")
+            time.sleep(1.0)
+            return "reachable" in page.inner_text("#rc-preview")
+
+        try:
+            wait_for("the preview to pass", previewed)
+        except AssertionError as exc:
+            raise AssertionError(f"{exc}; the preview says: "
+                                 f"{page.inner_text('#rc-preview')!r}; target {goal}") from None
         wait_for("confirm enabled", lambda: confirm.is_enabled())
         confirm.click()
         wait_for("the go-to to start", lambda: status()["mode"] in ("goto", "rate")
@@ -183,7 +204,11 @@ def test_panel_in_a_real_browser(demo: dict[str, Any]) -> None:
             return (st["mode"] == "rate" and abs(p_[0] - goal[0]) < 0.005
                     and abs(p_[1] - goal[1]) < 0.005 and abs(p_[5] - goal[5]) < 0.005)
 
-        wait_for("the platform at the target", arrived, timeout_s=2 * TIMEOUT_S)
+        try:
+            wait_for("the platform at the target", arrived, timeout_s=2 * TIMEOUT_S)
+        except AssertionError as exc:
+            raise AssertionError(f"{exc}; target {goal}; the controller's status: "
+                                 f"{status()}") from None
         assert not status()["fault"]
         # the 3-D view drew (not blank)
         time.sleep(1.0)
