@@ -135,30 +135,29 @@ class ReplayReport:
                 "settings_changed": self.settings_changed}
 
 
-def _model_path(log: SessionLog, tmp: Path) -> str:
-    s = log.session
-    f = s.get("model_file") or ""
+def _recorded_file(log: SessionLog, tmp: Path, file_key: str, record: str,
+                   default_name: str) -> str | None:
+    """The file a session ran with: the recorded path if it is still there, else the TOML
+    the log's metadata keeps, written into ``tmp`` (None: neither)."""
+    f = log.session.get(file_key) or ""
     if f and Path(f).exists():
         return str(f)
-    model = log.record("model") or {}
-    if model.get("toml"):
-        p = tmp / f"{model.get('name', 'model')}.toml"
-        p.write_text(model["toml"], encoding="utf-8")
+    rec = log.record(record) or {}
+    if rec.get("toml"):
+        p = tmp / f"{rec.get('name', default_name)}.toml"
+        p.write_text(rec["toml"], encoding="utf-8")
         return str(p)
-    return str(s.get("model", "nist-large"))
+    return None
+
+
+def _model_path(log: SessionLog, tmp: Path) -> str:
+    return (_recorded_file(log, tmp, "model_file", "model", "model")
+            or str(log.session.get("model", "nist-large")))
 
 
 def _hw_path(log: SessionLog, tmp: Path) -> str | None:
-    s = log.session
-    f = s.get("hw_file") or ""
-    if f and Path(f).exists():
-        return str(f)
-    prof = log.record("hardware_profile") or {}
-    if prof.get("toml"):
-        p = tmp / f"{prof.get('name', 'hw')}.toml"
-        p.write_text(prof["toml"], encoding="utf-8")
-        return str(p)
-    return s.get("hw") or None
+    return _recorded_file(log, tmp, "hw_file", "hardware_profile", "hw") \
+        or log.session.get("hw") or None
 
 
 def replay(path: str | Path, *, overrides: dict[str, Any] | None = None,

@@ -209,7 +209,6 @@ class SimWinchDrives:
         if st is not self._status_out or not self._same_arrays(st):
             self._bind_status(st)
         self._status_at(self._meta, self._status_addr)
-        st.feedback_seq[:] = -1  # (the boards' counters are read fresh every time)
         return st
 
     def _same_arrays(self, st: DriveStatus) -> bool:
@@ -230,6 +229,7 @@ class SimWinchDrives:
                 raise RobocraneError("DriveStatus arrays must be writeable C-contiguous "
                                      f"{N_DRIVES}-vectors of ({names})")
         self._status_addr = np.array([a.ctypes.data for a in arrays], dtype=np.int64)
+        st.feedback_seq[:] = -1  # (the boards' counters are read fresh every time)
         self._status_arrays = arrays
         self._status_out = st
 
