@@ -62,9 +62,13 @@ class SupervisionSettings:
         slack_s: for this long [s].
         stuck_counts: a cable's set-point moving this many encoder counts without its
             encoder counting once, while its load cell is ``stuck_tension_n`` off the
-            model's tension (a drum that turned unseen; winch friction may hold a drum
-            for a few counts while its set-point creeps), is a stuck or slipping roller
-            (without load cells: four times as many counts) [counts].
+            model's tension (a drum that turned unseen), is a stuck or slipping roller
+            [counts]. Winch friction holds a drum for a few counts while its set-point
+            creeps, and the platform's own acceleration moves the load cells off the
+            statics meanwhile: in 2 000 fault-free soak runs such stalls reached 18.5
+            counts at heavy payload, so the default keeps well above that.
+        stuck_counts_blind: the same without the tension evidence (a profile without
+            load cells, or W singular at the estimate) [counts].
         stuck_tension_n: see ``stuck_counts`` (None: 2 % of ``t_max``) [N].
         divergence_m, divergence_s: a measured cable length this far off its set-point
             for this long [m, s].
@@ -85,7 +89,8 @@ class SupervisionSettings:
     slack_n: float | None = None
     slack_expect_n: float | None = None
     slack_s: float = 0.01
-    stuck_counts: float = 12.0
+    stuck_counts: float = 20.0
+    stuck_counts_blind: float = 48.0
     stuck_tension_n: float | None = None
     divergence_m: float = 0.015
     divergence_s: float = 0.02
@@ -114,6 +119,7 @@ class SupervisionSettings:
                                else self.slack_expect_n),
             "slack_cycles": cycles(self.slack_s),
             "stuck_counts": self.stuck_counts,
+            "stuck_counts_blind": self.stuck_counts_blind,
             "stuck_tension_n": 0.02 * t_max if self.stuck_tension_n is None
             else self.stuck_tension_n,
             "divergence_m": self.divergence_m,

@@ -96,6 +96,7 @@ SUPERVISION_SETTINGS = record(
     ("slack_expect_n", F8),               # ...when the model expects at least this
     ("slack_cycles", I8),
     ("stuck_counts", F8),                 # commanded counts without a count: stuck encoder...
+    ("stuck_counts_blind", F8),           # ...without the load cells' evidence
     ("stuck_tension_n", F8),              # ...when the load cell is this far off the model
     ("divergence_m", F8),                 # measured length this far off its set-point
     ("divergence_cycles", I8),

@@ -19,8 +19,8 @@ code                 when
                      evidence: ``DriveStatus.feedback_seq``), while its load cell is
                      ``stuck_tension_n`` off the model's tension (the drum turned
                      unseen: a stuck or slipping roller, not a drum that
-                     friction holds for a few counts); without load cells, four times
-                     as many counts
+                     friction holds for a few counts); without that evidence (no load
+                     cells), ``stuck_counts_blind``
 ``DIVERGENCE``       a cable's measured length is ``divergence_m`` off its set-point
 ``DISAGREE``         a load cell and the model's tension at the estimate disagree by
                      more than ``rel·t + abs``
@@ -137,11 +137,11 @@ def supervise_into(model, p, meas, est, cmd, sup, ws, saturated, feedback_seq, s
         sup.sat_n[i] = sup.sat_n[i] + 1 if saturated[i] else 0
     for i in range(6):
         acc = abs(sup.stuck_acc[i])
-        if acc >= p.stuck_counts:
+        if acc >= p.stuck_counts or acc >= p.stuck_counts_blind:
             # the drum turned though its encoder did not count: the cable's real length,
             # and so its tension, left the model's
             unseen = regular and abs(meas.t_meas[i] - sup.t_model[i]) > p.stuck_tension_n
-            if unseen or acc >= 4.0 * p.stuck_counts:
+            if (unseen and acc >= p.stuck_counts) or acc >= p.stuck_counts_blind:
                 return _fail(sup, SUP_STUCK, i, acc, 0.0)
     for i in range(6):
         if sup.div_n[i] >= p.divergence_cycles:
