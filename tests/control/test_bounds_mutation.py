@@ -28,10 +28,10 @@ print("FAULTS:", sorted(set(tr.status.fault)))
 """
 
 ORIGINAL = '''def fill_cable_speed(c, lower, upper, q, cmd, p):  # pragma: no cover - compiled
-    """Cable speeds ``L̇ = −Wᵀξ`` within ``±v_max``."""
+    """Cable speeds ``L̇ = −Wᵀξ`` within ``±v_max`` (braking-bounded: :func:`speed_lower`)."""
     for i in range(c.shape[0]):'''
 MUTATED = '''def fill_cable_speed(c, lower, upper, q, cmd, p):  # pragma: no cover - compiled
-    """Cable speeds ``L̇ = −Wᵀξ`` within ``±v_max``."""
+    """Cable speeds ``L̇ = −Wᵀξ`` within ``±v_max`` (braking-bounded: :func:`speed_lower`)."""
     for i in range(c.shape[0] + 1):'''
 
 

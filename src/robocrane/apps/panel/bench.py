@@ -141,10 +141,13 @@ def _others(cpu: int | None) -> set[int] | None:
 
 
 def run(duration_s: float, panel: bool, port: int, warmup_s: float,
-        browser: bool = True, cpu: int | None = None) -> dict[str, Any]:
+        browser: bool = True, cpu: int | None = None, priority: int | None = None,
+        lock_memory: bool = False) -> dict[str, Any]:
     """One run (see the module docstring): its samples after ``warmup_s``. ``cpu``: the
     loop pinned to that CPU (``robocrane servo --cpu``), the panel and the browser kept
-    off it."""
+    off it; ``priority``, ``lock_memory``: the loop's ``SCHED_FIFO`` priority and
+    ``mlockall`` (``robocrane servo --rt-priority --lock-memory``), the same in both
+    configurations."""
     from robocrane.apps.channel import HostLink
     from robocrane.apps.panel.live import realtime_controller, restart_script_clock
     from robocrane.apps.panel.process import PanelProcess
@@ -179,8 +182,9 @@ def run(duration_s: float, panel: bool, port: int, warmup_s: float,
         hooks.append(probe)
         restart_script_clock(clock, sim, scripted)
         stats: list[LoopStats] = []
+        rt = RealtimeOptions(priority=priority, cpu=cpu, lock_memory=lock_memory)
         run_servo(ctl, profile, duration_s=total, print_every_s=1e9, hooks=hooks,
-                  realtime=RealtimeOptions(cpu=cpu), stats_out=stats, warmup_s=warmup_s)
+                  realtime=rt, stats_out=stats, warmup_s=warmup_s)
     finally:
         if watcher is not None:
             watcher.kill()
@@ -211,6 +215,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--cpu", type=int, default=None,
                    help="pin the control loop to this CPU and keep the panel and the browser "
                         "off it (as robocrane servo --cpu on a crane's PC)")
+    p.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                   help="run the control loop under SCHED_FIFO at this priority, in both "
+                        "configurations (as robocrane servo --rt-priority on a crane's PC)")
+    p.add_argument("--lock-memory", action="store_true",
+                   help="lock the loop's memory (robocrane servo --lock-memory)")
     p.add_argument("--json", action="store_true")
     p.add_argument("--no-browser", action="store_true",
                    help="the panel without a browser (what the panel process itself costs)")
@@ -228,7 +237,9 @@ def main(argv: list[str] | None = None) -> int:
         for name, with_panel in (("without panel", False), (second, True)):
             print(f"round {r + 1}/{rounds}: {name}, {each:g} s …", file=sys.stderr, flush=True)
             parts[name].append(run(each, with_panel, args.port, args.warmup,
-                                   browser=not args.no_browser, cpu=args.cpu))
+                                   browser=not args.no_browser, cpu=args.cpu,
+                                   priority=args.rt_priority,
+                                   lock_memory=args.lock_memory))
             loads.append(os.getloadavg()[0])
     rows = {name: summarise(v) for name, v in parts.items()}
     base = rows["without panel"]

@@ -26,19 +26,22 @@ Constraints, linearised at the commanded pose T, are declared once in
   velocity damper: ``dt·J_t·ξ ≥ min(γ·(lo − t), 0)`` and ``≤ max(γ·(hi − t), 0)``,
   so the platform slows as it nears a limit, stops at the margin, and can
   always move away (zero motion is always feasible);
-* ``cable-speed`` — ``|−Wᵀξ| ≤ v_max``;
+* ``cable-speed`` — ``|−Wᵀξ| ≤ v_max``, braking-bounded as the dampers are;
 * ``cable-accel`` — ``|−Wᵀξ − L̇_prev| ≤ a_max·dt`` (soft, with the slacks);
 * ``upper-plane`` — the distance of every attachment point below the upper plane
   (the seed's tension blow-up check): ``dt·[n; r_i × n]·ξ ≥ min(γ·(d_min − d_i), 0)``;
 * ``clearance`` — obstacle clearances ``dt·∇d_k·ξ ≥ min(γ·(d_safe − d_k), 0)`` for up
   to :data:`MAX_CLEARANCE_ROWS` close pairs (unused rows are free);
 
-and bounds: the platform speed limits on v and ω; ``s ≥ 0``.
+and bounds: the platform speed limits on v and ω, braking-bounded too; ``s ≥ 0``.
 
 Every damper is also bounded by braking (:func:`damper_lower`): a row whose rate with
 the last twist ``ξ_prev`` was beyond its damper bound may come back by one cycle's
 change at the platform's acceleration limits only (a limit met at speed is met braking,
-not with a jolt); zero motion stays feasible.
+not with a jolt); zero motion stays feasible. The speed limits are bounded the same way
+(:func:`speed_lower`): a platform handed over faster than they allow — from the
+stiffness mode, whose spring does not know them — is slowed at the acceleration limits,
+not stopped short (that jolt slackened a cable).
 
 **Adding a constraint** is one :class:`ConstraintBlock` in :data:`BLOCKS` (its name,
 its number of rows, its fill kernel, the parameters it reads) plus the fill kernel:
@@ -197,6 +200,26 @@ _DAMPER_READS = ("dt_s", "damper_gain", "platform_accel_m_s2", "platform_angular
 
 
 @kernel(error_model="python")
+def speed_lower(row, limit, xi_prev, dt, a_lin, a_ang):  # pragma: no cover - compiled
+    """A speed limit's lower bound on its row, ``−limit``, but never more than the
+    platform can brake: a row whose last rate was below it may rise by one cycle's change
+    at the acceleration limits only."""
+    rate, step = _braking(row, xi_prev, dt, a_lin, a_ang)
+    return min(-limit, rate + step)
+
+
+@kernel(error_model="python")
+def speed_upper(row, limit, xi_prev, dt, a_lin, a_ang):  # pragma: no cover - compiled
+    """:func:`speed_lower` for the upper bound: ``max(limit, rate − step)``."""
+    rate, step = _braking(row, xi_prev, dt, a_lin, a_ang)
+    return max(limit, rate - step)
+
+
+_BRAKING_READS = ("dt_s", "platform_accel_m_s2", "platform_angular_accel_rad_s2")
+"""The parameters a braking-bounded speed limit reads (:func:`speed_lower`)."""
+
+
+@kernel(error_model="python")
 def fill_tension(c, lower, upper, q, cmd, p):  # pragma: no cover - compiled
     """Tensions as a velocity damper around their estimates ``t_lo_est``/``t_hi_est``."""
     for i in range(c.shape[0]):
@@ -210,14 +233,16 @@ def fill_tension(c, lower, upper, q, cmd, p):  # pragma: no cover - compiled
 
 @kernel(error_model="python")
 def fill_cable_speed(c, lower, upper, q, cmd, p):  # pragma: no cover - compiled
-    """Cable speeds ``L̇ = −Wᵀξ`` within ``±v_max``."""
+    """Cable speeds ``L̇ = −Wᵀξ`` within ``±v_max`` (braking-bounded: :func:`speed_lower`)."""
     for i in range(c.shape[0]):
         for j in range(c.shape[1]):
             c[i, j] = 0.0
         for j in range(N_TWIST):
             c[i, j] = -q.w_mat[j, i]
-        lower[i] = -p.cable_speed_m_s
-        upper[i] = p.cable_speed_m_s
+        lower[i] = speed_lower(c[i], p.cable_speed_m_s, cmd.xi_prev, p.dt_s,
+                               p.platform_accel_m_s2, p.platform_angular_accel_rad_s2)
+        upper[i] = speed_upper(c[i], p.cable_speed_m_s, cmd.xi_prev, p.dt_s,
+                               p.platform_accel_m_s2, p.platform_angular_accel_rad_s2)
 
 
 @kernel(error_model="python")
@@ -299,7 +324,7 @@ class ConstraintBlock:
 
 BLOCKS: tuple[ConstraintBlock, ...] = (
     ConstraintBlock("tension", 6, fill_tension, (*_DAMPER_READS, "t_lo_n", "t_hi_n")),
-    ConstraintBlock("cable-speed", 6, fill_cable_speed, ("cable_speed_m_s",)),
+    ConstraintBlock("cable-speed", 6, fill_cable_speed, (*_BRAKING_READS, "cable_speed_m_s")),
     ConstraintBlock("cable-accel", 12, fill_cable_accel, ("cable_accel_m_s2", "dt_s")),
     ConstraintBlock("upper-plane", 6, fill_upper_plane,
                     (*_DAMPER_READS, "min_plane_distance_m")),
@@ -375,13 +400,16 @@ def fill_objective(h, g, xi_des, xi_prev, weights, p):  # pragma: no cover - com
 
 
 @kernel(error_model="python")
-def fill_bounds(lb, ub, p):  # pragma: no cover - compiled
-    """The platform speed limits on ξ, ``s ≥ 0``."""
+def fill_bounds(lb, ub, xi_prev, p):  # pragma: no cover - compiled
+    """The platform speed limits on ξ, each braking-bounded (:func:`speed_lower`: a
+    component beyond its limit comes back at the acceleration limit); ``s ≥ 0``."""
     for i in range(3):
-        lb[i] = -p.platform_speed_m_s
-        ub[i] = p.platform_speed_m_s
-        lb[3 + i] = -p.platform_angular_speed_rad_s
-        ub[3 + i] = p.platform_angular_speed_rad_s
+        step = p.platform_accel_m_s2 * p.dt_s
+        lb[i] = min(-p.platform_speed_m_s, xi_prev[i] + step)
+        ub[i] = max(p.platform_speed_m_s, xi_prev[i] - step)
+        step = p.platform_angular_accel_rad_s2 * p.dt_s
+        lb[3 + i] = min(-p.platform_angular_speed_rad_s, xi_prev[3 + i] + step)
+        ub[3 + i] = max(p.platform_angular_speed_rad_s, xi_prev[3 + i] - step)
     for i in range(N_TWIST, N_VARS):
         lb[i] = 0.0
         ub[i] = INF
@@ -393,7 +421,7 @@ def fill_qp(q, cmd, weights, p):  # pragma: no cover - compiled
     the variables', then the rows')."""
     fill_objective(q.h, q.g, cmd.xi_des, cmd.xi_prev, weights, p)
     fill_rows(q.c, q.lower[N_VARS:], q.upper[N_VARS:], q, cmd, p)
-    fill_bounds(q.lower[:N_VARS], q.upper[:N_VARS], p)
+    fill_bounds(q.lower[:N_VARS], q.upper[:N_VARS], cmd.xi_prev, p)
 
 
 @kernel(error_model="python")
@@ -601,7 +629,8 @@ def reference_qp(inp: QPInputs) -> tuple[FloatArray, FloatArray, FloatArray, Flo
     jt = dt * inp.j_t
     block(jt, lower_of(jt, p["t_lo_n"] - inp.t_lo_est), upper_of(jt, p["t_hi_n"] - inp.t_hi_est))
     v_max = p["cable_speed_m_s"]
-    block(lspeed, np.full(6, -v_max), np.full(6, v_max))
+    rate, step = braking(lspeed)
+    block(lspeed, np.minimum(-v_max, rate + step), np.maximum(v_max, rate - step))
     da = p["cable_accel_m_s2"] * dt
     block(lspeed, inp.lspeed_prev - da, np.full(6, INF), np.eye(6))
     block(lspeed, np.full(6, -INF), inp.lspeed_prev + da, -np.eye(6))
@@ -616,8 +645,10 @@ def reference_qp(inp: QPInputs) -> tuple[FloatArray, FloatArray, FloatArray, Flo
     block(clear, lo, np.full(MAX_CLEARANCE_ROWS, INF))
     c_mat = np.vstack(rows_c)
     v_plat, w_plat = p["platform_speed_m_s"], p["platform_angular_speed_rad_s"]
-    lb = np.concatenate([np.full(3, -v_plat), np.full(3, -w_plat), np.zeros(6)])
-    ub = np.concatenate([np.full(3, v_plat), np.full(3, w_plat), np.full(6, INF)])
+    limit = np.concatenate([np.full(3, v_plat), np.full(3, w_plat)])
+    step = dt * acc[:N_TWIST]
+    lb = np.concatenate([np.minimum(-limit, inp.xi_prev + step), np.zeros(6)])
+    ub = np.concatenate([np.maximum(limit, inp.xi_prev - step), np.full(6, INF)])
     lower = np.concatenate([lb, *rows_l])
     upper = np.concatenate([ub, *rows_u])
     return h, g, c_mat, lower, upper
