@@ -252,8 +252,10 @@ def test_state_views_are_the_records_fields() -> None:
 @pytest.mark.parametrize("block", ["tension", "upper-plane", "clearance"])
 def test_a_damper_met_at_speed_brakes_at_the_acceleration_limits(block: str) -> None:
     """A damper whose row was moving towards (or past) its limit with the last twist asks
-    for no more than one cycle's braking at the platform's acceleration limits; at rest
-    the plain damper bound holds; standing still is always allowed."""
+    for no more than one cycle's braking along the path at the platform's acceleration
+    limits — the braking twist ``(1 − κ)·ξ_prev`` meets every row's bound and changes no
+    component by more than its limit allows; at rest the plain damper bound holds;
+    standing still is always allowed."""
     rng = np.random.default_rng(3)
     q, cmd, p = _random_records(rng)
     p.damper_gain = 0.05
@@ -271,7 +273,11 @@ def test_a_damper_met_at_speed_brakes_at_the_acceleration_limits(block: str) -> 
         spec.fill.py_func(c, lo, hi, q, cmd, p)
         acc = np.array([p.platform_accel_m_s2] * 3 + [p.platform_angular_accel_rad_s2] * 3)
         rate = c[:n, :6] @ xi_prev
-        step = p.dt_s * (np.abs(c[:n, :6]) @ acc)
+        share = min(1.0, float(np.min(p.dt_s * acc / np.maximum(np.abs(xi_prev), 1e-300))))
+        step = share * np.abs(rate)
+        braking = (1.0 - share) * xi_prev
+        assert np.all(np.abs(braking - xi_prev) <= p.dt_s * acc * (1 + 1e-12))
+        assert np.all(c[:n, :6] @ braking >= lo[:n] - 1e-12)
         plain_lo = np.minimum(p.damper_gain * -10.0 if block == "tension" else
                               p.damper_gain * -0.5, 0.0)
         np.testing.assert_allclose(lo[:n], np.minimum(plain_lo, rate + step))

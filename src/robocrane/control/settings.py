@@ -65,8 +65,9 @@ class SupervisionSettings:
             model's tension (a drum that turned unseen), is a stuck or slipping roller
             [counts]. Winch friction holds a drum for a few counts while its set-point
             creeps, and the platform's own acceleration moves the load cells off the
-            statics meanwhile: in 2 000 fault-free soak runs such stalls reached 18.5
-            counts at heavy payload, so the default keeps well above that.
+            statics meanwhile: in 300 fault-free soak runs with the check off such
+            stalls reached 12.5 counts (p99 11.2), and four of 2 000 runs latched a
+            false alarm at 18.5 when the limit was 12, so the default is above that.
         stuck_counts_blind: the same without the tension evidence (a profile without
             load cells, or W singular at the estimate) [counts].
         stuck_tension_n: see ``stuck_counts`` (None: 2 % of ``t_max``) [N].

@@ -36,9 +36,11 @@ Constraints, linearised at the commanded pose T, are declared once in
 and bounds: the platform speed limits on v and ω, braking-bounded too; ``s ≥ 0``.
 
 Every damper is also bounded by braking (:func:`damper_lower`): a row whose rate with
-the last twist ``ξ_prev`` was beyond its damper bound may come back by one cycle's
-change at the platform's acceleration limits only (a limit met at speed is met braking,
-not with a jolt); zero motion stays feasible. The speed limits are bounded the same way
+the last twist ``ξ_prev`` was beyond its damper bound may come back only as fast as
+braking along the path at the platform's acceleration limits brings it (a limit met at
+speed is met braking, not with a jolt): the braking twist ``(1 − κ)·ξ_prev``
+(:func:`braking_share`) meets every such bound at once within the acceleration limits,
+and zero motion stays feasible. The speed limits are bounded the same way
 (:func:`speed_lower`): a platform handed over faster than they allow — from the
 stiffness mode, whose spring does not know them — is slowed at the acceleration limits,
 not stopped short (that jolt slackened a cable).
@@ -156,16 +158,33 @@ QP_PARAMS = np.dtype([(p.name, np.float64) for p in PARAMS], align=True)
 # parameter record. It writes every entry of its rows.
 
 @kernel(error_model="python")
+def braking_share(xi_prev, dt, a_lin, a_ang):  # pragma: no cover - compiled
+    """``κ``: the share of the last twist ``ξ_prev`` the platform can shed in one cycle
+    braking along its path at the acceleration limits, ``min(1, min_j a_j·dt/|ξ_prev_j|)``
+    (1 at rest). The braking twist ``(1 − κ)·ξ_prev`` stays within the limits in every
+    component, so it meets every braking bound at once (:func:`_braking`)."""
+    share = 1.0
+    for j in range(N_TWIST):
+        v = abs(xi_prev[j])
+        room = (a_lin if j < 3 else a_ang) * dt
+        if v * share > room:
+            share = room / v
+    return share
+
+
+@kernel(error_model="python")
 def _braking(row, xi_prev, dt, a_lin, a_ang):  # pragma: no cover - compiled
     """``(rate, step)`` of a damper row ``row (N_VARS,)``: its rate with the last twist,
-    and how much that rate can change in one cycle at the platform's acceleration
-    limits (``dt·Σ_j |row_j|·a_j``)."""
+    and how much braking along the path at the platform's acceleration limits changes
+    it in one cycle (``κ·|rate|``, :func:`braking_share`). Not the most the row could
+    change (``dt·Σ_j |row_j|·a_j``, a corner of the acceleration box): the QP would take
+    that change along whichever components track best, decelerating one of them at
+    several times its limit, and the platform's elastic mode rings (a hand-over from
+    the stiffness mode beyond the tension band slackened a cable that way)."""
     rate = 0.0
-    step = 0.0
     for j in range(N_TWIST):
         rate += row[j] * xi_prev[j]
-        step += abs(row[j]) * (a_lin if j < 3 else a_ang)
-    return rate, dt * step
+    return rate, abs(rate) * braking_share(xi_prev, dt, a_lin, a_ang)
 
 
 @kernel(error_model="python")
@@ -173,9 +192,10 @@ def damper_lower(row, lo, xi_prev, p):  # pragma: no cover - compiled
     """A velocity damper's lower bound on its row: ``min(γ·lo, 0)`` — the approach slows
     as the distance ``lo`` (to the limit, negative inside) closes and never forbids
     standing still — but never more than the platform can brake: a row whose last rate
-    was below that may rise only by one cycle's change at the acceleration limits (a
-    limit met at speed — the platform started beyond it, an estimate jumped — is met
-    braking at the limits, not with a jolt)."""
+    was below that may rise only by what braking along the path at the acceleration
+    limits gives in one cycle (:func:`_braking`; a limit met at speed — the platform
+    started beyond it, an estimate jumped — is met braking at the limits, not with a
+    jolt)."""
     d = p.damper_gain * lo
     if d > 0.0:
         d = 0.0
@@ -202,8 +222,8 @@ _DAMPER_READS = ("dt_s", "damper_gain", "platform_accel_m_s2", "platform_angular
 @kernel(error_model="python")
 def speed_lower(row, limit, xi_prev, dt, a_lin, a_ang):  # pragma: no cover - compiled
     """A speed limit's lower bound on its row, ``−limit``, but never more than the
-    platform can brake: a row whose last rate was below it may rise by one cycle's change
-    at the acceleration limits only."""
+    platform can brake: a row whose last rate was below it may rise only by what braking
+    along the path at the acceleration limits gives in one cycle (:func:`_braking`)."""
     rate, step = _braking(row, xi_prev, dt, a_lin, a_ang)
     return min(-limit, rate + step)
 
@@ -613,9 +633,14 @@ def reference_qp(inp: QPInputs) -> tuple[FloatArray, FloatArray, FloatArray, Flo
 
     acc = np.array([p["platform_accel_m_s2"]] * 3 + [p["platform_angular_accel_rad_s2"]] * 3)
 
+    # the share of ξ_prev shed in one cycle braking along the path at the limits
+    share = float(min(1.0, np.min(dt * acc / np.maximum(np.abs(inp.xi_prev), 1e-300))))
+
     def braking(rows: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Each damper row's rate with ξ_prev and its change in a cycle at the limits."""
-        return rows @ inp.xi_prev, dt * (np.abs(rows) @ acc)
+        """Each damper row's rate with ξ_prev and its change in a cycle braking along
+        the path at the limits."""
+        rate = rows @ inp.xi_prev
+        return rate, share * np.abs(rate)
 
     def lower_of(rows: FloatArray, lo: FloatArray) -> FloatArray:
         rate, step = braking(rows)
