@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 from robocrane.control.core import check, statics
 from robocrane.control.solvers import INF, STATUS_OK, DaqpSolver
-from robocrane.poses import log_so3
+from robocrane.poses import exp_so3, log_so3
 
 if TYPE_CHECKING:
     from robocrane.control.cycle import Cycle
@@ -50,6 +50,15 @@ TENSION_KI_1_S = 20.0
 """Integral gain of the load-cell tension loop [1/s]."""
 TENSION_INT_LIMIT_N = 500.0
 """Anti-windup bound of the tension loop's integrator [N]."""
+SPRING_PULL_SHARE = 0.25
+"""The stiffness mode's spring pulls with at most this share of the suspended weight,
+and twists with at most that force's moment at the platform's radius: its anchor (the
+reference pose the operator moves) never leads the platform by more than that
+deflection. An anchor the cables cannot follow — moved to where the tension band does
+not reach, or faster than the platform goes — then waits for the platform instead of
+winding the spring up: a wound-up spring asks for a wrench the bounded tensions cannot
+give, and what they give instead turned and threw a light platform (its cables went
+slack)."""
 TWIST_FILTER_S = 0.02
 """Time constant of the stiffness mode's filtered twist estimate [s] (the measured
 cable speeds are finite differences of encoder counts: 1 count per cycle is 23 mm/s)."""
@@ -105,6 +114,7 @@ class TorquePaths:
                                 dtype=np.float64)
         self.t_lo = crane.cables.t_min_n + crane.safety.tension_margin_n
         self.t_hi = crane.cables.t_max_n - crane.safety.tension_margin_n
+        self.platform_radius = float(np.linalg.norm(crane.platform_points, axis=1).mean())
         self.torques = np.zeros(6)
         self.tens_des = np.zeros(6)
         self.e6 = np.zeros(6)
@@ -209,6 +219,7 @@ class TorquePaths:
                          cr.safety.min_plane_distance_m, s.max_halvings, c.pose_next,
                          c.tensions_next, c.ws_check)
         self.pose_ref[:] = c.pose_next
+        self._limit_lead(kt, kr)
         # twist estimate from the measured cable speeds: ξ = −W⁻ᵀ L̇
         statics.tension_state(c.pose_est, cr.base_points, cr.platform_points, cr.gravity,
                               c.masses, c.coms, c.extra, c.w_mat, c.lengths_cmd,
@@ -240,6 +251,25 @@ class TorquePaths:
                              OMEGA_EPS_RAD_S, self.limit, self.torques)
         k = int(np.argmin(m_lo))
         return self.torques, float(m_lo[k]), k
+
+    def _limit_lead(self, kt: float, kr: float) -> None:
+        """The anchor back to within the spring's largest deflection of the estimate
+        (:data:`SPRING_PULL_SHARE`)."""
+        c = self.c
+        cr = c.crane
+        ref, est = self.pose_ref, c.pose_est
+        pull = SPRING_PULL_SHARE * cr.total_mass(self.payload_mass) * float(
+            np.linalg.norm(cr.gravity))
+        lead = ref[:3, 3] - est[:3, 3]
+        d = float(np.linalg.norm(lead))
+        d_max = pull / kt
+        if d > d_max:
+            ref[:3, 3] = est[:3, 3] + lead * (d_max / d)
+        turn = log_so3(ref[:3, :3] @ est[:3, :3].T)
+        a = float(np.linalg.norm(turn))
+        a_max = pull * self.platform_radius / kr
+        if a > a_max:
+            ref[:3, :3] = exp_so3(turn * (a_max / a)) @ est[:3, :3]
 
     def _solve_tensions(self, w_des: FloatArray) -> None:
         """``min ‖W t − w_des‖²`` with ``t_min + margin ≤ t ≤ t_max − margin`` (a small QP)."""
