@@ -35,6 +35,21 @@ def test_a_random_timeline_keeps_every_invariant_on_the_true_crane(seed: int) ->
     assert 1.0 <= r.min_tension_ratio and r.max_tension_ratio <= 1.0
 
 
+#: soak runs (6 s, ``robocrane soak --only SEED --duration 6``) that once broke an
+#: invariant, each for a reason fixed since: a stiffness hand-over braked at a corner of
+#: the acceleration box (100502, 100929); the stiffness spring's anchor ran away from a
+#: light platform (100579, 101441); a hand-over faster than the speed limit was cut to it
+#: in one cycle (101302, 100847)
+REGRESSION_SEEDS = (100502, 100929, 100579, 101441, 101302, 100847)
+
+
+@pytest.mark.parametrize("seed", REGRESSION_SEEDS)
+def test_a_timeline_that_once_broke_an_invariant_keeps_them_now(seed: int) -> None:
+    r = soak.run_property(seed, duration_s=6.0)
+    assert not r.violations, r.violations
+    assert 1.0 <= r.min_tension_ratio and r.max_tension_ratio <= 1.0
+
+
 #: how late each drilled fault may be noticed [s]: the supervision's debounce times (the
 #: stale input: ``operator_timeout_s`` plus a cycle)
 LATENCY_S = {"cable-slack": 0.1, "encoder-stuck": 0.1, "encoder-jump": 0.01,
