@@ -244,7 +244,7 @@ class TorquePaths:
         self._solve_tensions(w_des)
         m_lo = self.tens_des - cr.cables.t_min_n
         self._tension_loop()
-        np.clip(self.tens_des, cr.cables.t_min_n, cr.cables.t_max_n, out=self.tens_des)
+        np.clip(self.tens_des, self.t_lo, self.t_hi, out=self.tens_des)
         c.lspeed_cmd[:] = 0.0
         compensation_torques(self.tens_des, c.lspeed_meas, c.lspeed_cmd, self.radius,
                              self.ratio, self.inertia, self.coulomb, self.viscous,
