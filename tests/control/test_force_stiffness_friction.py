@@ -124,3 +124,22 @@ def test_friction_experiment_recovers_known_friction(tmp_path) -> None:  # type:
     np.testing.assert_allclose(again.calibration.viscous_nm_s, res.viscous_nm_s, rtol=1e-5)
     write_calibration(profile_path, res, "second run")  # replaces, does not duplicate
     assert profile_path.read_text().count("[calibration]") == 1
+
+
+def test_the_force_laws_speed_changes_within_the_acceleration_limit() -> None:
+    """Entered while descending, the approach's speed along platform Z comes up from the
+    platform's own speed at the acceleration limit, and the admittance's steps at the
+    contact are slewed the same way."""
+    from robocrane.control.core.decide import ForceLaw
+
+    dt, accel = 0.001, 0.3
+    law = ForceLaw(1e-4, 0.5, 0.02, 0.05, dt, accel_m_s2=accel)
+    law.reset(-0.029)  # handed over descending at 29 mm/s
+    speeds = [law.speed(0.0, 200.0, 1.0, 10.0) for _ in range(300)]
+    steps = np.abs(np.diff([-0.029, *speeds]))
+    assert steps.max() <= accel * dt * (1 + 1e-9)
+    assert speeds[0] == pytest.approx(-0.029 + accel * dt)
+    assert speeds[-1] == pytest.approx(0.02)  # the approach at rate 1
+    contact = [law.speed(400.0, 200.0, 1.0, 10.0) for _ in range(200)]  # a hard push back
+    assert np.abs(np.diff([speeds[-1], *contact])).max() <= accel * dt * (1 + 1e-9)
+    assert contact[-1] < 0.0  # backing off

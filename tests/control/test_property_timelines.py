@@ -39,8 +39,10 @@ def test_a_random_timeline_keeps_every_invariant_on_the_true_crane(seed: int) ->
 #: invariant, each for a reason fixed since: a stiffness hand-over braked at a corner of
 #: the acceleration box (100502, 100929); the stiffness spring's anchor ran away from a
 #: light platform (100579, 101441); a hand-over faster than the speed limit was cut to it
-#: in one cycle (101302, 100847)
-REGRESSION_SEEDS = (100502, 100929, 100579, 101441, 101302, 100847)
+#: in one cycle (101302, 100847); the stiffness mode kept its tensions above t_min but
+#: not the margin, and a hand-over's swing took them below (101847); the force law's
+#: speed stepped at the hand-over (100179)
+REGRESSION_SEEDS = (100502, 100929, 100579, 101441, 101302, 100847, 101847, 100179)
 
 
 @pytest.mark.parametrize("seed", REGRESSION_SEEDS)

@@ -223,7 +223,8 @@ class Controller:
         self.tools = tuple(sorted(crane.tools))
         self.force_law = decide.ForceLaw(s.force_gain(crane), s.force_integral_s,
                                          s.force_approach_speed_m_s, s.force_speed_m_s,
-                                         self.dt)
+                                         self.dt,
+                                         accel_m_s2=lim.platform_accel_m_s2)
         self.goal = np.array(crane.home)
         """The target pose of the go-to move (home: the model's home pose)."""
         self.mode = ModeState(rate=s.rate, rate_step=s.rate_step,
@@ -654,7 +655,9 @@ class Controller:
             self._stop_when_at_rest()  # (already at rest: the stop's own mode at once)
             return
         if now.force_control and not before.force_control:
-            self.force_law.reset()
+            # (from the platform's speed along its Z: the law's speed then changes within
+            # the acceleration limit)
+            self.force_law.reset(float(c.xi_prev[:3] @ c.pose_cmd[:3, 2]))
         if now == Mode.HOME:
             self.goal[:] = self.crane.home
         elif now == Mode.GOTO:

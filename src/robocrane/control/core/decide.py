@@ -28,6 +28,8 @@ composition rules on poses), which the tests hold :func:`operator_twist` against
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -214,7 +216,11 @@ class ForceLaw:
     way (in contact it holds the force whatever the rate). Contact is lost (back to the
     approach) when the force stays below half of ``contact_n`` for ``lost_s``. The operator
     keeps the other five axes: the law replaces the component of the twist along
-    platform Z.
+    platform Z. That component changes by at most ``accel_m_s2·dt`` a cycle, from the
+    platform's own speed along Z when force mode is entered (:meth:`reset`): the law's
+    speed is not shaped like the operator's twist, and a step in it (a platform handed
+    over descending at 29 mm/s, the approach asking 7 mm/s up) was a jolt that took a
+    cable below t_min.
 
     Args:
         gain_m_s_per_n: the admittance's proportional gain [m/s per N].
@@ -222,26 +228,38 @@ class ForceLaw:
         approach_speed_m_s: the guarded approach's speed at rate 1 [m/s].
         speed_max_m_s: the fastest the law moves along platform Z [m/s].
         dt: control period [s].
+        accel_m_s2: the fastest its speed changes (the platform's acceleration limit)
+            [m/s²].
     """
 
     def __init__(self, gain_m_s_per_n: float, integral_s: float, approach_speed_m_s: float,
-                 speed_max_m_s: float, dt: float, lost_s: float = 0.05) -> None:
+                 speed_max_m_s: float, dt: float, lost_s: float = 0.05,
+                 accel_m_s2: float = math.inf) -> None:
         self.gain = gain_m_s_per_n
         self.integral_s = integral_s
         self.approach = approach_speed_m_s
         self.speed_max = speed_max_m_s
         self.dt = dt
         self.lost_cycles = max(1, round(lost_s / dt))
+        self.step = accel_m_s2 * dt
         self.reset()
 
-    def reset(self) -> None:
-        """Start with the approach (entering force mode)."""
+    def reset(self, speed_m_s: float = 0.0) -> None:
+        """Start with the approach (entering force mode), from the platform moving along
+        its Z at ``speed_m_s``."""
         self.in_contact = False
         self.integral_m = 0.0
         self._low = 0
+        self.last_m_s = speed_m_s
 
     def speed(self, force_z_n: float, setpoint_n: float, rate: float, contact_n: float) -> float:
         """This cycle's speed along platform Z (positive presses) [m/s]."""
+        v = self._law(force_z_n, setpoint_n, rate, contact_n)
+        last = self.last_m_s
+        self.last_m_s = v = max(last - self.step, min(last + self.step, v))
+        return v
+
+    def _law(self, force_z_n: float, setpoint_n: float, rate: float, contact_n: float) -> float:
         approach = max(0.0, min(1.0, rate)) * self.approach
         if not self.in_contact:
             if force_z_n >= contact_n:
