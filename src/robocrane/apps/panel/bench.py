@@ -21,6 +21,7 @@ renderer rather than the panel. The panel process itself runs as it always does
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import subprocess
@@ -78,6 +79,7 @@ def summarise(parts: list[dict[str, Any]]) -> dict[str, Any]:
             "step_median_us": float(np.median(step)),
             "step_p99_us": float(np.percentile(step, 99)),
             "overruns": sum(p["overruns"] for p in parts),
+            "overruns_by_round": [p["overruns"] for p in parts],
             "skipped": sum(p.get("skipped", 0) for p in parts)}
 
 
@@ -132,6 +134,17 @@ def watch(url: str, socket_path: str, seconds: float) -> int:
     return 0
 
 
+def _ordinary_scheduling() -> None:
+    """This thread back to ``SCHED_OTHER`` on every CPU: the loop's real-time options
+    stay with the thread that ran it, and the next run (its panel, its browser) must not
+    inherit them."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        os.sched_setaffinity(0, range(os.cpu_count() or 1))
+    except (AttributeError, OSError):
+        pass
+
+
 def _others(cpu: int | None) -> set[int] | None:
     """Every CPU this process may use but ``cpu`` (None: no pinning)."""
     if cpu is None:
@@ -183,8 +196,9 @@ def run(duration_s: float, panel: bool, port: int, warmup_s: float,
         restart_script_clock(clock, sim, scripted)
         stats: list[LoopStats] = []
         rt = RealtimeOptions(priority=priority, cpu=cpu, lock_memory=lock_memory)
-        run_servo(ctl, profile, duration_s=total, print_every_s=1e9, hooks=hooks,
-                  realtime=rt, stats_out=stats, warmup_s=warmup_s)
+        with contextlib.redirect_stdout(sys.stderr):  # (its status lines: stdout is ours)
+            run_servo(ctl, profile, duration_s=total, print_every_s=1e9, hooks=hooks,
+                      realtime=rt, stats_out=stats, warmup_s=warmup_s)
     finally:
         if watcher is not None:
             watcher.kill()
@@ -193,6 +207,7 @@ def run(duration_s: float, panel: bool, port: int, warmup_s: float,
             proc.close()
         if link is not None:
             link.close()
+        _ordinary_scheduling()  # (the next run starts as this one did)
     out = probe.samples(warmup_s)
     # (the loop's own count: it resumes on its period grid after falling behind, which a
     # grid fitted to the cycle index would count as every later cycle late)
@@ -260,6 +275,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"period p99 with / without the panel: {ratio:.2f} (target <= 1.2); overruns "
           f"added: {pan['overruns'] - base['overruns']}; {rounds} rounds alternated; 1-min "
           f"load average {min(loads):.1f}..{max(loads):.1f}")
+    # (the machine's own stalls make overruns in both: each round's count shows their spread)
+    for name, row in rows.items():
+        print(f"overruns by round, {name}: {row['overruns_by_round']}")
     return 0
 
 

@@ -83,6 +83,13 @@ class PanelProcess:
 
 
 def _lower_priority() -> None:
+    """The panel's priority, whatever the parent's: a child inherits its parent's
+    scheduling policy, and a panel started from a loop thread already under
+    ``SCHED_FIFO`` would compete with the loop at its real-time priority."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (AttributeError, OSError):
+        pass
     try:
         os.nice(PANEL_NICE)
     except OSError:
