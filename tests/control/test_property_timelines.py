@@ -41,8 +41,10 @@ def test_a_random_timeline_keeps_every_invariant_on_the_true_crane(seed: int) ->
 #: light platform (100579, 101441); a hand-over faster than the speed limit was cut to it
 #: in one cycle (101302, 100847); the stiffness mode kept its tensions above t_min but
 #: not the margin, and a hand-over's swing took them below (101847); the force law's
-#: speed stepped at the hand-over (100179)
-REGRESSION_SEEDS = (100502, 100929, 100579, 101441, 101302, 100847, 101847, 100179)
+#: speed stepped at the hand-over (100179); a base-frame rotation moved the stiffness
+#: mode's anchor at twice the platform speed limit (101008)
+REGRESSION_SEEDS = (100502, 100929, 100579, 101441, 101302, 100847, 101847, 100179,
+                    101008)
 
 
 @pytest.mark.parametrize("seed", REGRESSION_SEEDS)

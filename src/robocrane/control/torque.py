@@ -129,6 +129,8 @@ class TorquePaths:
         self._twist_prev = np.zeros(6)
         self.pose_ref = np.array(crane.home)
         self._zero6 = np.zeros(6)
+        self.anchor_xi = np.zeros(6)
+        """The anchor's twist this cycle (:meth:`_anchor_twist`)."""
         self._tension_qp: DaqpSolver | None = None
         self._tq_lb = self._tq_ub = self._tq_c = np.zeros(0)
 
@@ -213,9 +215,9 @@ class TorquePaths:
         s = settings
         dt = c.dt
         # the operator moves the reference (rate control of the spring's anchor)
-        check.check_step(self.pose_ref, c.xi_des, dt, cr.base_points, cr.platform_points,
-                         cr.gravity, c.masses, c.coms, c.extra, cr.cables.t_min_n,
-                         cr.cables.t_max_n, c.plane_n, c.plane_d,
+        check.check_step(self.pose_ref, self._anchor_twist(), dt, cr.base_points,
+                         cr.platform_points, cr.gravity, c.masses, c.coms, c.extra,
+                         cr.cables.t_min_n, cr.cables.t_max_n, c.plane_n, c.plane_d,
                          cr.safety.min_plane_distance_m, s.max_halvings, c.pose_next,
                          c.tensions_next, c.ws_check)
         self.pose_ref[:] = c.pose_next
@@ -251,6 +253,31 @@ class TorquePaths:
                              OMEGA_EPS_RAD_S, self.limit, self.torques)
         k = int(np.argmin(m_lo))
         return self.torques, float(m_lo[k]), k
+
+    def _anchor_twist(self) -> FloatArray:
+        """The operator's twist ``xi_des`` for the anchor, scaled down whole (its
+        direction kept) to the platform's and the cables' speed limits, as the QP's
+        bounds keep the set-point modes: a base-frame rotation turns about the base
+        origin, and at 0.06 rad/s four metres below it moves the platform origin at
+        0.2 m/s; the platform followed its anchor that fast, and the set-point mode it
+        was handed over to could not brake the drives within their own profile limits."""
+        c = self.c
+        lim = c.crane.limits
+        assert lim is not None  # (validated by the controller)
+        xi = self.anchor_xi
+        xi[:] = c.xi_des
+        scale = 1.0
+        v = float(np.abs(xi[:3]).max())
+        w = float(np.abs(xi[3:]).max())
+        ls = float(np.abs(c.w_mat.T @ xi).max())  # (W at the last estimate)
+        for speed, limit in ((v, lim.platform_speed_m_s),
+                             (w, lim.platform_angular_speed_rad_s),
+                             (ls, lim.cable_speed_m_s)):
+            if speed * scale > limit:
+                scale = limit / speed
+        if scale < 1.0:
+            xi *= scale
+        return xi
 
     def _limit_lead(self, kt: float, kr: float) -> None:
         """The anchor back to within the spring's largest deflection of the estimate
