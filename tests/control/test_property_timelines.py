@@ -42,9 +42,10 @@ def test_a_random_timeline_keeps_every_invariant_on_the_true_crane(seed: int) ->
 #: in one cycle (101302, 100847); the stiffness mode kept its tensions above t_min but
 #: not the margin, and a hand-over's swing took them below (101847); the force law's
 #: speed stepped at the hand-over (100179); a base-frame rotation moved the stiffness
-#: mode's anchor at twice the platform speed limit (101008)
+#: mode's anchor at twice the platform speed limit (101008); the stiffness mode's
+#: tension loop wound its integrator up against the band's edge (101017)
 REGRESSION_SEEDS = (100502, 100929, 100579, 101441, 101302, 100847, 101847, 100179,
-                    101008)
+                    101008, 101017)
 
 
 @pytest.mark.parametrize("seed", REGRESSION_SEEDS)

@@ -191,15 +191,24 @@ class TorquePaths:
                              self.limit, self.torques)
         return self.torques
 
-    def _tension_loop(self) -> None:
+    def _tension_loop(self, lo: float = -INF, hi: float = INF) -> None:
         """With load cells: PI on the measured tensions so that winch friction (stiction)
-        does not stand between the commanded and the real cable tension."""
+        does not stand between the commanded and the real cable tension. The output is
+        to be clipped to ``[lo, hi]``: a cable whose output is there already does not
+        integrate further past it (anti-windup: a stiffness cable held at the band's
+        lower edge while friction kept it above had wound its integrator to −438 N, and
+        when its tension then fell the loop could not raise the torque for a second; the
+        cable went to 7 N)."""
         c = self.c
         if not len(c.cells):
             return
         err = self.e6
         np.subtract(self.tens_des, c.t_meas, out=err)
-        self.t_int += (TENSION_KI_1_S * c.dt) * err
+        k_i = TENSION_KI_1_S * c.dt
+        for i in range(6):
+            out = self.tens_des[i] + TENSION_KP * err[i] + self.t_int[i]
+            if not ((out <= lo and err[i] < 0.0) or (out >= hi and err[i] > 0.0)):
+                self.t_int[i] += k_i * err[i]
         np.clip(self.t_int, -TENSION_INT_LIMIT_N, TENSION_INT_LIMIT_N, out=self.t_int)
         self.tens_des += TENSION_KP * err
         self.tens_des += self.t_int
@@ -245,7 +254,7 @@ class TorquePaths:
         w_des = w_ctrl + c.w_mat @ c.tensions_cmd  # tensions_cmd balance gravity
         self._solve_tensions(w_des)
         m_lo = self.tens_des - cr.cables.t_min_n
-        self._tension_loop()
+        self._tension_loop(self.t_lo, self.t_hi)
         np.clip(self.tens_des, self.t_lo, self.t_hi, out=self.tens_des)
         c.lspeed_cmd[:] = 0.0
         compensation_torques(self.tens_des, c.lspeed_meas, c.lspeed_cmd, self.radius,
