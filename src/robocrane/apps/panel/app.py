@@ -20,6 +20,8 @@ from __future__ import annotations
 import argparse
 import contextlib
 import math
+import os
+import socket
 import sys
 import threading
 import time
@@ -411,6 +413,7 @@ class PanelApp:
 
     def __init__(self, socket_path: str, host: str = "127.0.0.1", port: int = 8080,
                  connect_timeout_s: float = 60.0) -> None:
+        _require_free_port(host, port)  # (before anything: a panel that cannot serve quits)
         import viser
 
         from robocrane.control.clearance import ClearanceModel
@@ -440,9 +443,13 @@ class PanelApp:
         self._panels: dict[int, ClientPanel] = {}
         self._panels_lock = threading.Lock()
         self._stop = threading.Event()
+        self._parent = os.getppid()
         with contextlib.redirect_stdout(sys.stderr):  # (viser's banner: stdout is ours)
             self.server = viser.ViserServer(host=host, port=port, label="robocrane",
                                             verbose=False)
+        if port and self.server.get_port() != port:  # (another server since the check)
+            self.server.stop()
+            raise OSError(f"port {port} is in use")
         self.scene = CraneScene(self.server.scene, crane, half, com, self.payload_mass)
         h = float(crane.home[2, 3])
         self.server.initial_camera.position = (h * 1.3, -h * 1.3, -h * 0.45)
@@ -533,7 +540,9 @@ class PanelApp:
                 print(f"robocrane panel: {type(exc).__name__}: {exc}", file=sys.stderr)
             if t0 >= next_scope:
                 next_scope = t0 + 1.0 / SCOPE_HZ
-            if self.snap.closed:
+            # the controller closed its snapshot, or died without closing it (killed: the
+            # panel, its child, is then another process's)
+            if self.snap.closed or os.getppid() != self._parent:
                 gone_since = gone_since or t0
                 if t0 - gone_since > 2.0:
                     break
@@ -583,6 +592,24 @@ class PanelApp:
                 self.server.stop()
         finally:
             self.channel.close()
+
+
+def _require_free_port(host: str, port: int) -> None:
+    """Refuse a port another server holds (viser would move to the next free one, and
+    the operator's browser, pointed at the port asked for, would reach that other server:
+    a stale panel or another crane's).
+
+    Raises:
+        OSError: the port is in use.
+    """
+    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET,
+                       socket.SOCK_STREAM) as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            probe.bind((host, port))
+        except OSError as exc:
+            raise OSError(f"port {port} on {host} is in use (another panel still "
+                          f"running?): {exc.strerror or exc}") from None
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -200,6 +200,7 @@ def run(duration_s: float, panel: bool, port: int, warmup_s: float,
             run_servo(ctl, profile, duration_s=total, print_every_s=1e9, hooks=hooks,
                       realtime=rt, stats_out=stats, warmup_s=warmup_s)
     finally:
+        ended = None if watcher is None else watcher.poll()
         if watcher is not None:
             watcher.kill()
             watcher.wait()
@@ -208,6 +209,9 @@ def run(duration_s: float, panel: bool, port: int, warmup_s: float,
         if link is not None:
             link.close()
         _ordinary_scheduling()  # (the next run starts as this one did)
+    if ended is not None:  # (it runs past the loop: ended early, the run is not what it says)
+        raise SystemExit(f"robocrane bench: the browser/status client ended early (exit "
+                         f"{ended}); the run with the panel is void")
     out = probe.samples(warmup_s)
     # (the loop's own count: it resumes on its period grid after falling behind, which a
     # grid fitted to the cycle index would count as every later cycle late)
@@ -243,6 +247,10 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.watch is not None:
         return watch(args.watch, args.socket, args.duration)
+    if not args.no_browser and not os.access(CHROMIUM, os.X_OK):
+        print(f"robocrane bench: no browser at {CHROMIUM} (apt-get install chromium, as "
+              "make test does), or --no-browser", file=sys.stderr)
+        return 2
     rounds = args.rounds or max(1, round(args.duration / 120.0))
     each = args.duration / rounds
     second = "with panel" if args.no_browser else "with panel + browser"
