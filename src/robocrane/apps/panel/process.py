@@ -52,10 +52,13 @@ def check_panel_host(host: str, allow_remote: bool) -> None:
 
 
 class PanelProcess:
-    """The panel process serving ``host:port`` for the controller on ``socket_path``."""
+    """The panel process serving ``host:port`` for the controller on ``socket_path``
+    (``stdout``: where its address line goes, a file descriptor; None: this process's
+    standard output)."""
 
     def __init__(self, socket_path: str | Path, host: str = "127.0.0.1",
-                 port: int = DEFAULT_PORT, allow_remote: bool = False) -> None:
+                 port: int = DEFAULT_PORT, allow_remote: bool = False,
+                 stdout: int | None = None) -> None:
         check_panel_host(host, allow_remote)
         if not is_loopback(host):
             print(REMOTE_WARNING.format(host=host, port=port), file=sys.stderr)
@@ -67,7 +70,7 @@ class PanelProcess:
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "robocrane.apps.panel", "--socket", str(socket_path),
              "--host", host, "--port", str(port)],
-            env=env, close_fds=True, preexec_fn=_lower_priority)
+            env=env, close_fds=True, preexec_fn=_lower_priority, stdout=stdout)
         print(f"robocrane: the panel starts on http://{host}:{port}/ (it prints its address "
               "when it is up)", file=sys.stderr)
 
