@@ -183,7 +183,7 @@ def run(duration_s: float, panel: bool, port: int, warmup_s: float,
             link = HostLink(ctl, socket_path=Path(rundir) / "servo.sock")
             hooks.append(link)
             proc = PanelProcess(link.socket_path or "", "127.0.0.1", port,
-                                stdout=sys.stderr.fileno())  # (stdout is the table's)
+                                stdout=2)  # (to our standard error: stdout is the table's)
             others = _others(cpu)
             if others is not None:
                 os.sched_setaffinity(proc.proc.pid, others)
