@@ -5,8 +5,9 @@ its joystick moving the platform to and fro: **without** the panel (the loop alo
 **with** it — the command channel and snapshot hook in the loop, the panel process, and a
 headless Chromium on the page (software WebGL) refreshing scopes and 3-D view, while a
 client polls ``status`` twice a second. A probe hook records when each cycle ended;
-from it: the control period (start to start) median, p99 and maximum, the step time, and
-the overruns (a cycle that ended after the next one should have started).
+from it: the control period (from the end of one cycle to the end of the next, the
+rhythm the drives see) median, p99 and maximum, the step time, and the overruns (a cycle
+that ended more than a period after its place on the loop's grid).
 
 The browser runs under ``SCHED_IDLE`` (it gets the processor only when nothing else
 wants it): on a crane it runs on the operator's own machine or behind an SSH tunnel, and
@@ -14,7 +15,8 @@ here, rendering WebGL in software on two shared cores, it would otherwise measur
 renderer rather than the panel. The panel process itself runs as it always does
 (``nice`` 19, :mod:`robocrane.apps.panel.process`).
 
-    python -m robocrane.apps.panel.bench --duration 600      # the 10-minute table
+    python -m robocrane.apps.panel.bench --duration 600 --rt-priority 80 --lock-memory --cpu 1
+                                                              # the README's 10-minute table
     python -m robocrane.apps.panel.bench --duration 20       # a quick look
 """
 
