@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from robocrane.apps.servo import HIST_BIN_S, LoopStats, RealtimeOptions
+from robocrane.apps.servo import HIST_BIN_S, LoopStats, RealtimeOptions, keep_off_loop_cpu
 from robocrane.errors import RobocraneError
 
 
@@ -59,6 +59,104 @@ def test_realtime_options_applied_or_explained() -> None:
     assert len(lines) == 4 and lines[-1] == "affinity True"
     assert lines[1] == "SCHED_FIFO priority 10" or "CAP_SYS_NICE" in lines[1]
     assert lines[2] == "memory locked (mlockall)" or "memlock" in lines[2]
+
+
+def test_the_processes_a_pinned_servo_starts_stay_off_the_loops_cpu() -> None:
+    # in a child process, as robocrane servo: kept off first, then a process started
+    # (the panel, the session writer), then the loop pinned
+    code = textwrap.dedent("""
+        import os, subprocess, sys
+        from robocrane.apps.servo import RealtimeOptions, apply_realtime, keep_off_loop_cpu
+        cpus = sorted(os.sched_getaffinity(0))
+        opts = RealtimeOptions(cpu=cpus[-1])
+        print(keep_off_loop_cpu(opts))
+        child = subprocess.run([sys.executable, "-c",
+                                "import os; print(sorted(os.sched_getaffinity(0)))"],
+                               capture_output=True, text=True, check=True).stdout.strip()
+        apply_realtime(opts)
+        print(cpus, child, sorted(os.sched_getaffinity(0)))
+    """)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 0, r.stderr
+    note, sets = r.stdout.splitlines()
+    if note.endswith("the loop shares it"):  # (a one-CPU machine: nothing to keep off)
+        return
+    cpus, child, loop = (json.loads(x) for x in sets.replace("] [", "]|[").split("|"))
+    assert note.startswith(f"the other processes kept off CPU {cpus[-1]}")
+    assert child == cpus[:-1] and loop == [cpus[-1]]
+    assert keep_off_loop_cpu(RealtimeOptions()) is None  # (not pinned: nothing moves)
+
+
+@pytest.mark.slow
+def test_a_pinned_servo_keeps_its_panel_and_session_writer_off_the_loops_cpu(
+        tmp_path: Path) -> None:
+    pytest.importorskip("mujoco")
+    pytest.importorskip("viser")
+    import os
+    import signal
+    import socket
+    import time
+
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        pytest.skip("one CPU: nothing to keep off the loop's")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = dict(os.environ, ROBOCRANE_RUNTIME_DIR=str(tmp_path))
+    servo = subprocess.Popen(
+        [sys.executable, "-m", "robocrane.apps.cli", "servo", "--hw", "sim",
+         "--duration", "120", "--cpu", str(cpus[-1]), "--record", str(tmp_path / "s.mcap"),
+         "--panel", "--port", str(port)], env=env, stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE, text=True)
+
+    def allowed(pid: int) -> list[int]:
+        line = next(x for x in Path(f"/proc/{pid}/status").read_text().splitlines()
+                    if x.startswith("Cpus_allowed_list:"))
+        out: list[int] = []
+        for part in line.split()[1].split(","):
+            a, _, b = part.partition("-")
+            out += range(int(a), int(b or a) + 1)
+        return out
+
+    def children() -> dict[int, str]:
+        out = {}
+        for d in Path("/proc").iterdir():
+            try:
+                stat = (d / "stat").read_text()
+                if d.name.isdigit() and int(stat.rsplit(")", 1)[1].split()[1]) == servo.pid:
+                    out[int(d.name)] = (d / "cmdline").read_bytes().decode(errors="replace")
+            except (OSError, ValueError, IndexError):
+                continue
+        return out
+
+    try:
+        t_end = time.monotonic() + 240.0
+        kids: dict[int, str] = {}
+        while time.monotonic() < t_end and servo.poll() is None:
+            kids = children()
+            if allowed(servo.pid) == [cpus[-1]] and any("panel" in c for c in kids.values()):
+                break  # the loop is pinned and the panel runs
+            time.sleep(0.2)
+        assert servo.poll() is None, servo.stderr.read() if servo.stderr else ""
+        from robocrane.apps.channel import ChannelClient
+
+        with ChannelClient(tmp_path / "servo.sock", timeout_s=60.0) as c:
+            assert c.status()  # (the loop answers it between two cycles: it runs)
+        assert allowed(servo.pid) == [cpus[-1]]  # the loop thread (the main one) pinned
+        assert any("panel" in c for c in kids.values()), kids
+        for pid in kids:
+            assert cpus[-1] not in allowed(pid), (pid, kids[pid])
+    finally:
+        servo.send_signal(signal.SIGINT)
+        try:
+            _out, err = servo.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            servo.kill()
+            _out, err = servo.communicate()
+    assert servo.returncode == 0, err[-2000:]
+    assert f"the other processes kept off CPU {cpus[-1]}" in err
 
 
 @pytest.mark.slow

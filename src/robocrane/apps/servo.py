@@ -72,6 +72,28 @@ class RealtimeOptions:
         return self.priority is not None or self.cpu is not None or self.lock_memory
 
 
+def keep_off_loop_cpu(opts: RealtimeOptions) -> str | None:
+    """Move the calling thread, and so every process it starts from now on (the panel,
+    the session writer), off the CPU the loop will be pinned to (``opts.cpu``), so that
+    the loop has that CPU to itself — the configuration the panel's benchmark measures.
+    Call it before starting them; :func:`apply_realtime` then pins the loop thread to its
+    CPU. Returns a line saying what was done, or None when the loop is not pinned."""
+    if opts.cpu is None:
+        return None
+    rest = set(os.sched_getaffinity(0)) - {opts.cpu}
+    if not rest:
+        return f"CPU {opts.cpu} is the only one this process may use: the loop shares it"
+    try:
+        os.sched_setaffinity(0, rest)
+    except OSError as exc:
+        return f"the other processes not kept off CPU {opts.cpu}: {exc.strerror}"
+    return f"the other processes kept off CPU {opts.cpu} (on {_cpu_list(rest)})"
+
+
+def _cpu_list(cpus: set[int]) -> str:
+    return ",".join(str(c) for c in sorted(cpus))
+
+
 def apply_realtime(opts: RealtimeOptions) -> list[str]:
     """Apply ``opts`` to the calling thread and process; one line per request saying
     what was applied, or why not and how to allow it (never raises for a refusal)."""

@@ -95,7 +95,7 @@ def _cmd_servo(args: argparse.Namespace) -> int:
     import sys
 
     from robocrane import _io
-    from robocrane.apps.servo import RealtimeOptions, open_controller, run_servo
+    from robocrane.apps.servo import RealtimeOptions, keep_off_loop_cpu, open_controller, run_servo
 
     checks.duration(args.duration)
     checks.number(args.print_every, "--print-every", Range(0.0, 3600.0, "s", lo_open=True))
@@ -117,6 +117,9 @@ def _cmd_servo(args: argparse.Namespace) -> int:
         checks.output_file(path, "--record")
         _io.claim(path, "overwrite" if args.force else "error")
     realtime = RealtimeOptions(args.rt_priority, args.cpu, args.lock_memory)
+    kept_off = keep_off_loop_cpu(realtime)  # (before the session writer and the panel start)
+    if kept_off:
+        print(f"robocrane servo: real time: {kept_off}", file=sys.stderr)
     crane, profile, ctl = open_controller(args.model, args.hw, args.payload, solver,
                                           can_interface=args.can_interface,
                                           can_channel=args.can_channel)

@@ -147,14 +147,6 @@ def _ordinary_scheduling() -> None:
         pass
 
 
-def _others(cpu: int | None) -> set[int] | None:
-    """Every CPU this process may use but ``cpu`` (None: no pinning)."""
-    if cpu is None:
-        return None
-    rest = set(os.sched_getaffinity(0)) - {cpu}
-    return rest or None
-
-
 def run(duration_s: float, panel: bool, port: int, warmup_s: float,
         browser: bool = True, cpu: int | None = None, priority: int | None = None,
         lock_memory: bool = False) -> dict[str, Any]:
@@ -166,7 +158,7 @@ def run(duration_s: float, panel: bool, port: int, warmup_s: float,
     from robocrane.apps.channel import HostLink
     from robocrane.apps.panel.live import realtime_controller, restart_script_clock
     from robocrane.apps.panel.process import PanelProcess
-    from robocrane.apps.servo import LoopStats, RealtimeOptions, run_servo
+    from robocrane.apps.servo import LoopStats, RealtimeOptions, keep_off_loop_cpu, run_servo
     from robocrane.model import load_crane
 
     crane = load_crane("nist-large")
@@ -180,25 +172,21 @@ def run(duration_s: float, panel: bool, port: int, warmup_s: float,
     rundir = tempfile.mkdtemp(prefix="robocrane-bench-")
     os.environ["ROBOCRANE_RUNTIME_DIR"] = rundir
     ctl.command("servo")
+    rt = RealtimeOptions(priority=priority, cpu=cpu, lock_memory=lock_memory)
     try:
+        keep_off_loop_cpu(rt)  # (the panel and the browser inherit it, as robocrane servo's)
         if panel:
             link = HostLink(ctl, socket_path=Path(rundir) / "servo.sock")
             hooks.append(link)
             proc = PanelProcess(link.socket_path or "", "127.0.0.1", port,
                                 stdout=2)  # (to our standard error: stdout is the table's)
-            others = _others(cpu)
-            if others is not None:
-                os.sched_setaffinity(proc.proc.pid, others)
             watcher = subprocess.Popen(
                 [sys.executable, "-m", "robocrane.apps.panel.bench", "--watch",
                  f"http://127.0.0.1:{port}/" if browser else "", "--socket",
-                 str(link.socket_path), "--duration", str(total + 60.0)],
-                preexec_fn=None if others is None else
-                (lambda: os.sched_setaffinity(0, others)))  # (chromium inherits it)
+                 str(link.socket_path), "--duration", str(total + 60.0)])
         hooks.append(probe)
         restart_script_clock(clock, sim, scripted)
         stats: list[LoopStats] = []
-        rt = RealtimeOptions(priority=priority, cpu=cpu, lock_memory=lock_memory)
         with contextlib.redirect_stdout(sys.stderr):  # (its status lines: stdout is ours)
             run_servo(ctl, profile, duration_s=total, print_every_s=1e9, hooks=hooks,
                       realtime=rt, stats_out=stats, warmup_s=warmup_s)
