@@ -6,7 +6,8 @@ buttons, run-time rate and force set-point, force, stiffness, home, go-to moves,
 dropouts, stop/reset/servo) from a random start the controller keeps, with a random
 payload up to the rating, and checks the plant's true tensions every cycle against
 ``[t_min, t_max]``, the set-points against the commanded pose's cable lengths, that no
-fault latches and that every commanded pose is exactly feasible. A drill injects one
+fault latches, that every commanded pose is exactly feasible, and that the true platform
+keeps its distance from the upper plane and the obstacles. A drill injects one
 fault class while the platform moves with its rated payload and checks the detection,
 its latency, what the platform did after it and that no drive is left enabled.
 """
@@ -33,6 +34,8 @@ def test_a_random_timeline_keeps_every_invariant_on_the_true_crane(seed: int) ->
     assert r.commands >= 10  # a real timeline, not an idle run
     assert {"rate"} <= set(r.modes)
     assert 1.0 <= r.min_tension_ratio and r.max_tension_ratio <= 1.0
+    assert r.plane_margin_m >= -soak.TRUE_POSE_TOL_M
+    assert r.clearance_margin_m >= -soak.TRUE_POSE_TOL_M
 
 
 #: soak runs (6 s, ``robocrane soak --only SEED --duration 6``) that once broke an
@@ -53,6 +56,15 @@ def test_a_timeline_that_once_broke_an_invariant_keeps_them_now(seed: int) -> No
     r = soak.run_property(seed, duration_s=6.0)
     assert not r.violations, r.violations
     assert 1.0 <= r.min_tension_ratio and r.max_tension_ratio <= 1.0
+
+
+def test_a_run_that_drives_at_the_crate_keeps_its_clearance_on_the_true_crane() -> None:
+    # (a long push in rate mode towards the crate: the true platform comes within a
+    # fraction of a millimetre of the 50 mm the controller keeps, and stays outside it)
+    r = soak.run_property(100093, duration_s=6.0)
+    assert not r.violations, r.violations
+    assert 0.0 <= r.clearance_margin_m < soak.TRUE_POSE_TOL_M, r.clearance_margin_m
+    assert r.plane_margin_m > 0.0
 
 
 #: how late each drilled fault may be noticed [s]: the supervision's debounce times (the

@@ -12,7 +12,11 @@ the plant (its true tensions and pose), every cycle:
 * the set-points are the commanded pose's cable lengths within 0.5 mm whenever the
   set-point path drives;
 * the QP returns whenever it runs, and every commanded pose is exactly feasible
-  (sampled).
+  (sampled);
+* the true platform keeps its distances (:func:`true_pose_violations`): every
+  attachment point the model's safety distance below the upper plane, and every body
+  (platform, payload, cables) the clearance the controller keeps from every obstacle
+  — both within :data:`TRUE_POSE_TOL_M` of the commanded pose's tracking.
 
 **Fault drills** (:func:`run_drill`). Each fault class is injected at a random moment
 while the platform moves with its rated payload; a drill reports the detection
@@ -37,6 +41,17 @@ import numpy as np
 CRANES = ("nist-large", "nist-mobile")
 RUN_S = 12.0
 SETPOINT_TOL_M = 0.5e-3
+TRUE_POSE_TOL_M = 5e-3
+"""How much closer than the controller keeps its commanded pose the true platform may
+come to the upper plane or an obstacle [m]: its tracking of that pose (the cables'
+stretch and the drives' lag; the stiffness mode's give). Measured over 300 soak runs:
+1.4 mm at most (a stiffness mode pushed towards the crate)."""
+CLEARANCE_EVERY = 5
+"""The true pose's obstacle clearance is evaluated every this many cycles (5 ms: at the
+platform's speed limit about a millimetre between two looks)."""
+FORCE_RECOVERY_S = 2.0
+"""After force mode (the plate may press, the body keep ``force_clearance_m``) the
+clearance kept may be the force mode's for this long while the platform backs off [s]."""
 """How far the set-points may be from the commanded pose's cable lengths [m]."""
 FAULT_KINDS = ("cable-slack", "encoder-stuck", "encoder-jump", "encoder-drift", "drive-fault",
                "load-cell-nan", "over-tension", "stale-input")
@@ -65,6 +80,52 @@ def kept(crane: Any, pose: Any, payload: float) -> bool:
             return False
     lo, hi = carried_band(crane, pose, payload)
     return bool(np.all(rep.tensions >= lo) and np.all(rep.tensions <= hi))
+
+
+def true_pose_violations(crane: Any, tr: Any) -> tuple[float, float, list[str]]:
+    """The true pose's distances against what the controller keeps: the smallest margin
+    to the upper plane's safety distance, the smallest margin to the obstacle clearance
+    (``inf`` when no body came within the clearance model's horizon) [m], and a line
+    per kind of breach beyond :data:`TRUE_POSE_TOL_M` (the first cycle of each).
+
+    The clearance kept is ``clearance_m``, or ``force_clearance_m`` in force mode and for
+    :data:`FORCE_RECOVERY_S` after it (the default settings, as :func:`run_property`
+    runs the controller)."""
+    from robocrane.control.clearance import ClearanceModel
+    from robocrane.control.settings import ControllerSettings
+
+    v: list[str] = []
+    n_plane, d_plane = crane.upper_plane()
+    pts = np.einsum("kij,pj->kpi", tr.pose[:, :3, :3], crane.platform_points) \
+        + tr.pose[:, None, :3, 3]
+    below = pts @ np.asarray(n_plane) - d_plane  # (cycles, 6)
+    plane_margin = below.min(axis=1) - crane.safety.min_plane_distance_m
+    if plane_margin.min() < -TRUE_POSE_TOL_M:
+        k = int(np.flatnonzero(plane_margin < -TRUE_POSE_TOL_M)[0])
+        v.append(f"true attachment point {int(np.argmin(below[k])) + 1} only "
+                 f"{below[k].min():.3f} m below the upper plane at {tr.t[k]:.3f} s "
+                 f"({tr.mode[k]})")
+    clear_margin = math.inf
+    if crane.obstacles:
+        s = ControllerSettings()
+        model = ClearanceModel(crane)
+        grad, dist = np.zeros((1, 6)), np.zeros(1)
+        force_at = np.where(tr.mode == "force", tr.t, -np.inf)
+        last_force = np.maximum.accumulate(force_at)
+        breached = False
+        for k in range(0, len(tr.t), CLEARANCE_EVERY):
+            names: list[str] = []
+            if not model.close_pairs(tr.pose[k], grad, dist, names):
+                continue
+            kept_m = (s.force_clearance_m if tr.t[k] - last_force[k] <= FORCE_RECOVERY_S
+                      else s.clearance_m)
+            margin = float(dist[0] - kept_m)
+            clear_margin = min(clear_margin, margin)
+            if margin < -TRUE_POSE_TOL_M and not breached:
+                breached = True
+                v.append(f"true {names[0]} {dist[0] * 1000:.1f} mm apart at {tr.t[k]:.3f} s "
+                         f"({tr.mode[k]}; the controller keeps {kept_m * 1000:.0f} mm)")
+    return float(plane_margin.min()), clear_margin, v
 
 
 def random_start(rng: np.random.Generator, crane: Any, payload: float) -> Any:
@@ -149,6 +210,12 @@ class PropertyResult:
     """The largest true tension over ``t_max``."""
     setpoint_error_m: float
     commands: int
+    plane_margin_m: float = math.inf
+    """The true attachment points' smallest distance beyond the upper plane's safety
+    distance [m]."""
+    clearance_margin_m: float = math.inf
+    """The true bodies' smallest distance beyond the obstacle clearance kept [m] (inf:
+    none came near an obstacle)."""
     modes: list[str] = field(default_factory=list)
     violations: list[str] = field(default_factory=list)
     wall_s: float = 0.0
@@ -196,9 +263,11 @@ def run_property(seed: int, duration_s: float = RUN_S) -> PropertyResult:
             if not rep.feasible:
                 v.append(f"commanded pose infeasible at {tr.t[k]:.3f} s: {rep.problems()}")
                 break
+    plane_margin, clearance_margin, breaches = true_pose_violations(crane, tr)
+    v += breaches
     return PropertyResult(seed, name, payload, len(tr.t), lo / c.t_min_n, hi / c.t_max_n,
-                          err, len(tl), sorted(set(tr.mode.tolist())), v,
-                          time.perf_counter() - t0)
+                          err, len(tl), plane_margin, clearance_margin,
+                          sorted(set(tr.mode.tolist())), v, time.perf_counter() - t0)
 
 
 # -- fault drills -------------------------------------------------------------------------
@@ -332,14 +401,19 @@ def drills(n: int, *, seed: int = 0, kinds: tuple[str, ...] = FAULT_KINDS,
 def property_table(results: list[PropertyResult]) -> str:
     """The property runs as a table (per crane, then the failing runs)."""
     lines = [f"{'crane':<12} {'runs':>5} {'cycles':>9} {'failed':>6} {'min t/t_min':>11} "
-             f"{'max t/t_max':>11} {'set-point err':>13}"]
+             f"{'max t/t_max':>11} {'set-point err':>13} {'plane margin':>12} "
+             f"{'clearance margin':>16}"]
     for name in sorted({r.crane for r in results}):
         rs = [r for r in results if r.crane == name]
+        clear = min(r.clearance_margin_m for r in rs)
         lines.append(f"{name:<12} {len(rs):>5} {sum(r.cycles for r in rs):>9} "
                      f"{sum(bool(r.violations) for r in rs):>6} "
                      f"{min(r.min_tension_ratio for r in rs):>11.2f} "
                      f"{max(r.max_tension_ratio for r in rs):>11.2f} "
-                     f"{max(r.setpoint_error_m for r in rs) * 1000:>10.3f} mm")
+                     f"{max(r.setpoint_error_m for r in rs) * 1000:>10.3f} mm "
+                     f"{min(r.plane_margin_m for r in rs) * 1000:>9.1f} mm "
+                     + (f"{clear * 1000:>13.1f} mm" if math.isfinite(clear)
+                        else f"{'(none near)':>16}"))
     bad = [r for r in results if r.violations]
     for r in bad[:20]:
         lines.append(f"  seed {r.seed} ({r.crane}, {r.payload_kg:.0f} kg): "
