@@ -4,7 +4,8 @@ The cycle (DESIGN §4), each stage timed on the status:
 
 1. **sense** — encoder counts → cable lengths (counter wrap unwrapped, jumps
    detected), the A/D → contact force Fz, the operator input, drive status;
-2. **estimate** — forward kinematics warm-started from the last estimate;
+2. **estimate** — forward kinematics warm-started from the last estimate, then
+   **supervise** — the sensors against the model (named faults that stop all six);
 3. **decide** — commands from buttons (edges), the mode logic, and the target
    twist: the operator's in the chosen frame scaled by the rate, the force
    mode's admittance along platform Z, or the home move;

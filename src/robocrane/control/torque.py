@@ -2,8 +2,8 @@
 output of the set-point modes, and the stiffness mode (the seed's unimplemented
 Stiffness process).
 
-Motor torque per winch (positive hauls cable in; DESIGN §3 and
-:mod:`robocrane.devices.interfaces`)::
+Motor torque per winch (positive hauls cable in, as
+:mod:`robocrane.devices.interfaces` defines it)::
 
     τ_i = (r_i / N_i)·t_i + τ_c,i·σ(ω_i) + b_i·ω_i + J_i·ω̇_i,    ω_i = −N_i·L̇_i / r_i
 

@@ -7,11 +7,15 @@ module         stage
                A/D → contact force and load-cell tensions, the operator axes, and
                the plausibility checks
 ``estimate``   forward kinematics of the measured lengths, warm-started
+``supervise``  the sensors against the model: the checks that latch a named fault
 ``decide``     the operator's input in the chosen command frame → the desired twist
+``shape``      the desired twist made jerk-limited and phase-synchronised (ruckig),
+               before the QP: the QP tracks the shaped twist, so the pose the check
+               sees is the one driven
 ``qp``         one QP in the platform twist: the declared constraint blocks, their
                compiled fill, the solve, and a readable numpy reference
-``check``      the exact (not linearised) check of the next commanded pose
-``shape``      jerk-limited cable-length set-points (ruckig)
+``check``      the exact (not linearised) check of the next commanded pose; its
+               cable lengths are the set-points
 ``output``     set-points → drive counts
 =============  ===================================================================
 

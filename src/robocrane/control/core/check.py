@@ -4,7 +4,10 @@ step 5).
 The QP keeps the *linearised* tensions, plane distances and clearances within their
 limits; :func:`check_step` integrates its step and checks the exact tensions and
 plane distances at the new pose, halving the step until they are within limits, so
-an infeasible pose is never commanded. :func:`finish_into` then makes the checked pose
+an infeasible pose is never commanded. The obstacle clearances are not re-checked
+here: the QP's velocity dampers keep them on distances evaluated exactly on a schedule
+(:mod:`robocrane.control.clearance`), and ``robocrane soak`` checks them on the
+simulated crane's true pose. :func:`finish_into` then makes the checked pose
 the commanded one and computes the set-points from it: its cable lengths (what the
 drives are sent: the verified pose, nothing else), the commanded cable speeds and
 their rate.

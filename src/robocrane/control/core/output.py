@@ -1,4 +1,4 @@
-"""Output: cable-length set-points → the drives' raw counter values (DESIGN §4, step 7).
+"""Output: cable-length set-points → the drives' raw counter values (DESIGN §4, step 6).
 
 The set-points are the cable lengths of the verified commanded pose (``cmd.lengths``,
 :mod:`robocrane.control.core.check`). Position output sends these counts to the
