@@ -46,9 +46,11 @@ def test_a_random_timeline_keeps_every_invariant_on_the_true_crane(seed: int) ->
 #: not the margin, and a hand-over's swing took them below (101847); the force law's
 #: speed stepped at the hand-over (100179); a base-frame rotation moved the stiffness
 #: mode's anchor at twice the platform speed limit (101008); the stiffness mode's
-#: tension loop wound its integrator up against the band's edge (101017)
+#: tension loop wound its integrator up against the band's edge (101017); the stiffness
+#: mode's anchor, pushed towards the crate, took the true platform 20 mm into the
+#: clearance the controller keeps (100465, 100903)
 REGRESSION_SEEDS = (100502, 100929, 100579, 101441, 101302, 100847, 101847, 100179,
-                    101008, 101017)
+                    101008, 101017, 100465, 100903)
 
 
 @pytest.mark.parametrize("seed", REGRESSION_SEEDS)

@@ -131,6 +131,8 @@ class TorquePaths:
         self._zero6 = np.zeros(6)
         self.anchor_xi = np.zeros(6)
         """The anchor's twist this cycle (:meth:`_anchor_twist`)."""
+        self._clear_grad = np.zeros_like(cycle.clear_grad)
+        self._clear_d = np.zeros_like(cycle.clear_d)
         self._tension_qp: DaqpSolver | None = None
         self._tq_lb = self._tq_ub = self._tq_c = np.zeros(0)
 
@@ -224,7 +226,7 @@ class TorquePaths:
         s = settings
         dt = c.dt
         # the operator moves the reference (rate control of the spring's anchor)
-        check.check_step(self.pose_ref, self._anchor_twist(), dt, cr.base_points,
+        check.check_step(self.pose_ref, self._anchor_twist(s.clearance_m), dt, cr.base_points,
                          cr.platform_points, cr.gravity, c.masses, c.coms, c.extra,
                          cr.cables.t_min_n, cr.cables.t_max_n, c.plane_n, c.plane_d,
                          cr.safety.min_plane_distance_m, s.max_halvings, c.pose_next,
@@ -263,13 +265,20 @@ class TorquePaths:
         k = int(np.argmin(m_lo))
         return self.torques, float(m_lo[k]), k
 
-    def _anchor_twist(self) -> FloatArray:
+    def _anchor_twist(self, d_safe: float) -> FloatArray:
         """The operator's twist ``xi_des`` for the anchor, scaled down whole (its
         direction kept) to the platform's and the cables' speed limits, as the QP's
         bounds keep the set-point modes: a base-frame rotation turns about the base
         origin, and at 0.06 rad/s four metres below it moves the platform origin at
         0.2 m/s; the platform followed its anchor that fast, and the set-point mode it
-        was handed over to could not brake the drives within their own profile limits."""
+        was handed over to could not brake the drives within their own profile limits.
+
+        Then scaled down to the obstacle clearance ``d_safe`` [m] as the QP's velocity
+        dampers keep it: a close pair's distance at the anchor may close by at most the
+        damper gain's share of its distance to ``d_safe`` a cycle (none once within
+        it). The anchor was moved by the tensions' and the plane's check alone, and an
+        operator pushing towards the crate took it, and the platform after it, 20 mm
+        into the 50 mm clearance."""
         c = self.c
         lim = c.crane.limits
         assert lim is not None  # (validated by the controller)
@@ -284,6 +293,14 @@ class TorquePaths:
                              (ls, lim.cable_speed_m_s)):
             if speed * scale > limit:
                 scale = limit / speed
+        c_grad, c_d = self._clear_grad, self._clear_d
+        n = c.clearance.close_pairs(self.pose_ref, c_grad, c_d)
+        gain = c.damper_gain
+        for p in range(n):
+            rate = float(c_grad[p] @ xi) * scale  # (the distance's rate [m/s])
+            allowed = gain * max(float(c_d[p]) - d_safe, 0.0) / c.dt
+            if -rate > allowed:
+                scale *= allowed / -rate
         if scale < 1.0:
             xi *= scale
         return xi
