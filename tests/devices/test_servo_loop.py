@@ -111,14 +111,8 @@ def test_a_pinned_servo_keeps_its_panel_and_session_writer_off_the_loops_cpu(
          "--panel", "--port", str(port)], env=env, stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE, text=True)
 
-    def allowed(pid: int) -> list[int]:
-        line = next(x for x in Path(f"/proc/{pid}/status").read_text().splitlines()
-                    if x.startswith("Cpus_allowed_list:"))
-        out: list[int] = []
-        for part in line.split()[1].split(","):
-            a, _, b = part.partition("-")
-            out += range(int(a), int(b or a) + 1)
-        return out
+    def allowed(pid: int) -> list[int]:  # (of the process's main thread)
+        return sorted(os.sched_getaffinity(pid))
 
     def children() -> dict[int, str]:
         out = {}

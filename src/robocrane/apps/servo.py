@@ -87,11 +87,8 @@ def keep_off_loop_cpu(opts: RealtimeOptions) -> str | None:
         os.sched_setaffinity(0, rest)
     except OSError as exc:
         return f"the other processes not kept off CPU {opts.cpu}: {exc.strerror}"
-    return f"the other processes kept off CPU {opts.cpu} (on {_cpu_list(rest)})"
-
-
-def _cpu_list(cpus: set[int]) -> str:
-    return ",".join(str(c) for c in sorted(cpus))
+    on = ",".join(str(c) for c in sorted(rest))
+    return f"the other processes kept off CPU {opts.cpu} (on {on})"
 
 
 def apply_realtime(opts: RealtimeOptions) -> list[str]:
